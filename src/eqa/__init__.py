@@ -1,0 +1,1 @@
+"""Embodied Question Answering on procedurally generated, license-free houses."""

@@ -1,0 +1,1 @@
+"""The ``eqa`` command line: thin clients of the public functions."""

@@ -1,0 +1,19 @@
+"""The ``eqa`` command: one sub-command per stage of the pipeline."""
+
+from __future__ import annotations
+
+import typer
+
+from eqa.cli import bench, demo, houses
+
+app = typer.Typer(
+    help="Embodied Question Answering on procedurally generated houses, on a CPU.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(houses.app, name="houses")
+app.add_typer(bench.app, name="bench")
+app.command(name="demo")(demo.demo)
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,1 @@
+"""Houses: data model, catalogue, generator, occupancy grid, mesh and export (no rendering)."""

@@ -1,0 +1,280 @@
+"""House -> one triangle mesh with per-vertex colour, normal and semantic ids; glTF export.
+
+The mesh is a flat triangle list (no index buffer; three vertices per triangle) so that every
+face carries its own normal and ids: this is what the renderer uploads as one vertex buffer.
+Semantic ids per vertex:
+
+- ``instance``: object id + 1, 0 for structure (walls, floors, ceilings);
+- ``category``: :data:`eqa.house.catalog.SEMANTIC_ID` (0 none, then wall, floor, ceiling, objects);
+- ``room``: room id + 1, 0 for the outside faces of the house.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from eqa.house.catalog import (
+    CATEGORY,
+    CEILING_RGB,
+    COLORS,
+    EXTERIOR_RGB,
+    PART_RGB,
+    SEMANTIC_ID,
+)
+from eqa.house.model import House, HouseObject
+from eqa.house.walls import wall_pieces
+
+SEGMENTS = 14  # around cylinders, cones and spheres
+
+
+@dataclass
+class Mesh:
+    """A triangle list: arrays of length 3 * n_triangles."""
+
+    positions: np.ndarray  # (V, 3) float32, metres, z up
+    normals: np.ndarray  # (V, 3) float32, unit
+    colors: np.ndarray  # (V, 3) uint8
+    instance: np.ndarray  # (V,) int32
+    category: np.ndarray  # (V,) int32
+    room: np.ndarray  # (V,) int32
+
+    @property
+    def n_triangles(self) -> int:
+        """Number of triangles."""
+        return len(self.positions) // 3
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the arrays."""
+        return sum(
+            a.nbytes
+            for a in (
+                self.positions,
+                self.normals,
+                self.colors,
+                self.instance,
+                self.category,
+                self.room,
+            )
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# Unit primitives: triangle lists (positions, normals) in the unit cube [0, 1]^3.
+
+
+def _quad(a, b, c, d) -> np.ndarray:
+    """Two triangles of the quad a-b-c-d (counter-clockwise seen from outside)."""
+    return np.array([a, b, c, a, c, d], dtype=np.float64)
+
+
+def _unit_box() -> tuple[np.ndarray, np.ndarray]:
+    p = []
+    n = []
+    faces = {
+        (0, 0, -1): [(0, 0, 0), (0, 1, 0), (1, 1, 0), (1, 0, 0)],
+        (0, 0, 1): [(0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)],
+        (0, -1, 0): [(0, 0, 0), (1, 0, 0), (1, 0, 1), (0, 0, 1)],
+        (0, 1, 0): [(0, 1, 0), (0, 1, 1), (1, 1, 1), (1, 1, 0)],
+        (-1, 0, 0): [(0, 0, 0), (0, 0, 1), (0, 1, 1), (0, 1, 0)],
+        (1, 0, 0): [(1, 0, 0), (1, 1, 0), (1, 1, 1), (1, 0, 1)],
+    }
+    for normal, quad in faces.items():
+        p.append(_quad(*quad))
+        n.append(np.tile(normal, (6, 1)))
+    return np.concatenate(p), np.concatenate(n).astype(np.float64)
+
+
+def _ring(k: int = SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
+    t = np.linspace(0, 2 * np.pi, k + 1)
+    return np.cos(t), np.sin(t)
+
+
+def _unit_cylinder(top_radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Cylinder (or cone when ``top_radius`` is 0) along z, inscribed in the unit cube."""
+    c, s = _ring()
+    p, n = [], []
+    for k in range(SEGMENTS):
+        a0 = np.array([0.5 + 0.5 * c[k], 0.5 + 0.5 * s[k], 0.0])
+        a1 = np.array([0.5 + 0.5 * c[k + 1], 0.5 + 0.5 * s[k + 1], 0.0])
+        b0 = np.array([0.5 + 0.5 * top_radius * c[k], 0.5 + 0.5 * top_radius * s[k], 1.0])
+        b1 = np.array([0.5 + 0.5 * top_radius * c[k + 1], 0.5 + 0.5 * top_radius * s[k + 1], 1.0])
+        slope = 1.0 - top_radius  # radial normal tilts up for cones
+        n0 = np.array([c[k], s[k], 0.5 * slope])
+        n1 = np.array([c[k + 1], s[k + 1], 0.5 * slope])
+        p.append([a0, a1, b1, a0, b1, b0])
+        n.append([n0, n1, n1, n0, n1, n0])
+        centre_b, centre_t = np.array([0.5, 0.5, 0.0]), np.array([0.5, 0.5, 1.0])
+        p.append([centre_b, a1, a0])
+        n.append([(0, 0, -1)] * 3)
+        if top_radius > 0:
+            p.append([centre_t, b0, b1])
+            n.append([(0, 0, 1)] * 3)
+    pos = np.array([v for tri in p for v in tri], dtype=np.float64)
+    nor = np.array([v for tri in n for v in tri], dtype=np.float64)
+    return pos, nor
+
+
+def _unit_sphere(rings: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    c, s = _ring()
+    lat = np.linspace(-np.pi / 2, np.pi / 2, rings + 1)
+    p = []
+    for i in range(rings):
+        for k in range(SEGMENTS):
+            pts = [
+                (np.cos(lat[a]) * c[b], np.cos(lat[a]) * s[b], np.sin(lat[a]))
+                for a, b in ((i, k), (i, k + 1), (i + 1, k + 1), (i + 1, k))
+            ]
+            p += [pts[0], pts[1], pts[2], pts[0], pts[2], pts[3]]
+    unit = np.array(p, dtype=np.float64)
+    return 0.5 + 0.5 * unit, unit.copy()
+
+
+def _drop_degenerate(prim: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Remove zero-area triangles (cone apex, sphere poles)."""
+    tri = prim[0].reshape(-1, 3, 3)
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    keep = np.repeat(area > 1e-9, 3)
+    return prim[0][keep], prim[1][keep]
+
+
+_BOX = _unit_box()
+_CYL = _unit_cylinder(1.0)
+_CONE = _drop_degenerate(_unit_cylinder(0.0))
+_SPHERE = _drop_degenerate(_unit_sphere())
+# Cylinders along x or y: permute the z-axis cylinder's coordinates (keeps winding: cyclic).
+_CYLX = (_CYL[0][:, [2, 0, 1]], _CYL[1][:, [2, 0, 1]])
+_CYLY = (_CYL[0][:, [1, 2, 0]], _CYL[1][:, [1, 2, 0]])
+PRIMITIVES = {
+    "box": _BOX,
+    "cyl": _CYL,
+    "cylx": _CYLX,
+    "cyly": _CYLY,
+    "cone": _CONE,
+    "sphere": _SPHERE,
+}
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+class _Builder:
+    def __init__(self):
+        self.parts: list[tuple] = []
+
+    def add(self, pos, nor, rgb, instance: int, category: int, room: int) -> None:
+        nor = nor / np.linalg.norm(nor, axis=1, keepdims=True)
+        self.parts.append((pos, nor, rgb, instance, category, room))
+
+    def box(self, lo, hi, rgb, instance: int, category: int, room: int) -> None:
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        self.add(lo + _BOX[0] * (hi - lo), _BOX[1].copy(), rgb, instance, category, room)
+
+    def build(self) -> Mesh:
+        counts = [len(p[0]) for p in self.parts]
+        return Mesh(
+            positions=np.concatenate([p[0] for p in self.parts]).astype(np.float32),
+            normals=np.concatenate([p[1] for p in self.parts]).astype(np.float32),
+            colors=np.repeat(np.array([p[2] for p in self.parts], np.uint8), counts, axis=0),
+            instance=np.repeat(np.array([p[3] for p in self.parts], np.int32), counts),
+            category=np.repeat(np.array([p[4] for p in self.parts], np.int32), counts),
+            room=np.repeat(np.array([p[5] for p in self.parts], np.int32), counts),
+        )
+
+
+def _object_parts(b: _Builder, o: HouseObject) -> None:
+    """Add the catalogue recipe of ``o``, scaled to its size and turned by its yaw."""
+    cat = CATEGORY[o.category]
+    size = np.array(o.size)
+    yaw = np.radians(o.yaw_deg)
+    rot = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    centre = np.array([o.position[0], o.position[1], o.position[2]])
+    for prim, x0, x1, y0, y1, z0, z1, role in cat.unit_parts:
+        unit_p, unit_n = PRIMITIVES[prim]
+        lo, hi = np.array([x0, y0, z0]), np.array([x1, y1, z1])
+        local = (lo + unit_p * (hi - lo) - [0.5, 0.5, 0.0]) * size
+        # Normals of a scaled shape scale by the inverse of the scale (then renormalise).
+        scale = (hi - lo) * size
+        nloc = unit_n / np.where(scale > 0, scale, 1.0)
+        rgb = o.rgb if role == "main" else PART_RGB.get(role) or COLORS[role]
+        b.add(
+            local @ rot.T + centre, nloc @ rot.T, rgb, o.id + 1, SEMANTIC_ID[o.category], o.room + 1
+        )
+
+
+def house_mesh(house: House, ceiling: bool = True) -> Mesh:
+    """Triangulate ``house``: floors, ceilings (optional), walls, and every object."""
+    b = _Builder()
+    wall_id, floor_id, ceil_id = SEMANTIC_ID["wall"], SEMANTIC_ID["floor"], SEMANTIC_ID["ceiling"]
+    h = house.wall_height
+    for r in house.rooms:
+        x0, y0, x1, y1 = r.bbox
+        b.add(
+            _quad((x0, y0, 0), (x1, y0, 0), (x1, y1, 0), (x0, y1, 0)),
+            np.tile([0.0, 0.0, 1.0], (6, 1)),
+            r.floor_rgb,
+            0,
+            floor_id,
+            r.id + 1,
+        )
+        if ceiling and r.type != "balcony":
+            b.add(
+                _quad((x0, y0, h), (x0, y1, h), (x1, y1, h), (x1, y0, h)),
+                np.tile([0.0, 0.0, -1.0], (6, 1)),
+                CEILING_RGB,
+                0,
+                ceil_id,
+                r.id + 1,
+            )
+    half = house.wall_thickness / 2
+    for p in wall_pieces(house):
+        a, c = p.span
+        for side, room in ((-1, p.low), (1, p.high)):
+            rgb = house.rooms[room].wall_rgb if room >= 0 else EXTERIOR_RGB
+            lo_t, hi_t = (p.coord - half, p.coord) if side < 0 else (p.coord, p.coord + half)
+            if p.axis == "x":
+                lo, hi = (lo_t, a, p.z[0]), (hi_t, c, p.z[1])
+            else:
+                lo, hi = (a, lo_t, p.z[0]), (c, hi_t, p.z[1])
+            b.box(lo, hi, rgb, 0, wall_id, room + 1)
+    for o in house.objects:
+        _object_parts(b, o)
+    return b.build()
+
+
+def export_glb(house: House, out: str | os.PathLike, ceiling: bool = False) -> int:
+    """Write ``house`` as a binary glTF (GLB) with vertex colours, normals and semantic ids.
+
+    The ids travel as custom vertex attributes ``_INSTANCE``, ``_CATEGORY`` and ``_ROOM``.
+    Ceilings are left out by default so that a viewer looking from above sees inside.
+
+    Returns:
+        The number of triangles written.
+    """
+    import trimesh
+
+    m = house_mesh(house, ceiling=ceiling)
+    n = m.n_triangles
+    faces = np.arange(3 * n, dtype=np.int64).reshape(n, 3)
+    rgba = np.concatenate([m.colors, np.full((len(m.colors), 1), 255, np.uint8)], axis=1)
+    # glTF is y-up: rotate our z-up world by -90 degrees about x.
+    to_y_up = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], dtype=np.float32)
+    tm = trimesh.Trimesh(
+        vertices=m.positions @ to_y_up.T,
+        faces=faces,
+        vertex_normals=m.normals @ to_y_up.T,
+        vertex_colors=rgba,
+        process=False,
+    )
+    tm.vertex_attributes["_INSTANCE"] = m.instance.astype(np.float32)
+    tm.vertex_attributes["_CATEGORY"] = m.category.astype(np.float32)
+    tm.vertex_attributes["_ROOM"] = m.room.astype(np.float32)
+    data = trimesh.exchange.gltf.export_glb(trimesh.Scene(tm), include_normals=True)
+    tmp = f"{out}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, out)
+    return n

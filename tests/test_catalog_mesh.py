@@ -1,0 +1,72 @@
+import numpy as np
+import trimesh
+
+from eqa.house.catalog import (
+    ANCHORS,
+    CATEGORIES,
+    CATEGORY,
+    COLORS,
+    PART_RGB,
+    ROOM_TYPES,
+    SEMANTIC_ID,
+)
+from eqa.house.generate import generate_house
+from eqa.house.mesh import PRIMITIVES, export_glb, house_mesh
+
+PLACEMENTS = {"wall", "corner", "middle", "beside", "on", "above"}
+
+
+def test_catalogue_is_complete_and_consistent():
+    assert len(CATEGORIES) >= 50
+    assert len(COLORS) == 12
+    assert len({c.name for c in CATEGORIES}) == len(CATEGORIES)
+    for c in CATEGORIES:
+        assert c.placement in PLACEMENTS, c.name
+        assert len(c.parts) >= 2, f"{c.name} should be a multi-part shape"
+        assert set(c.rooms) <= set(ROOM_TYPES), c.name
+        assert c.colors and set(c.colors) <= set(COLORS), c.name
+        for lo, hi in c.size:
+            assert 0 < lo <= hi, c.name
+        for prim, x0, x1, y0, y1, z0, z1, role in c.parts:
+            assert prim in PRIMITIVES
+            assert x0 < x1 and y0 < y1 and z0 < z1, c.name
+            assert role == "main" or role in PART_RGB or role in COLORS, (c.name, role)
+        if c.placement in ("beside", "on", "above"):
+            assert c.supports and all(s in CATEGORY for s in c.supports), c.name
+    for room, anchors in ANCHORS.items():
+        assert all(room in CATEGORY[a].rooms for a in anchors)
+
+
+def test_mesh_ids_match_the_house():
+    h = generate_house(3, 1)
+    m = house_mesh(h)
+    assert m.positions.shape == (3 * m.n_triangles, 3)
+    assert np.allclose(np.linalg.norm(m.normals, axis=1), 1.0, atol=1e-4)
+    for o in h.objects:
+        sel = m.instance == o.id + 1
+        assert sel.any(), o.category
+        assert set(np.unique(m.category[sel])) == {SEMANTIC_ID[o.category]}
+        assert set(np.unique(m.room[sel])) == {o.room + 1}
+        x0, y0, z0, x1, y1, z1 = o.bbox3d
+        p = m.positions[sel]
+        tol = 1e-4
+        assert p[:, 0].min() >= x0 - tol and p[:, 0].max() <= x1 + tol
+        assert p[:, 1].min() >= y0 - tol and p[:, 1].max() <= y1 + tol
+        assert p[:, 2].min() >= z0 - tol and p[:, 2].max() <= z1 + tol
+    # Every triangle's winding agrees with its normal (viewers cull back faces).
+    tri = m.positions.reshape(-1, 3, 3).astype(np.float64)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    assert np.all((cross * m.normals.reshape(-1, 3, 3).mean(axis=1)).sum(axis=1) > 0)
+
+
+def test_glb_export_opens_with_colours_and_ids(tmp_path):
+    h = generate_house(3, 2)
+    out = tmp_path / "h.glb"
+    n = export_glb(h, out)
+    scene = trimesh.load(out)
+    (geom,) = scene.geometry.values()
+    assert len(geom.faces) == n
+    assert {"_INSTANCE", "_CATEGORY", "_ROOM"} <= set(geom.vertex_attributes)
+    assert geom.visual.vertex_colors.shape == (3 * n, 4)
+    ids = np.unique(geom.vertex_attributes["_INSTANCE"]).astype(int)
+    assert set(ids) == {0} | {o.id + 1 for o in h.objects}
