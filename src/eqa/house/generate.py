@@ -24,6 +24,7 @@ from eqa.params import WORLD
 
 GENERATOR_VERSION = 1
 MAX_POCKET_FIXES = 20
+POCKET_CANDIDATES = 8
 
 
 class PlacementError(RuntimeError):
@@ -97,28 +98,39 @@ def generate_house(seed: int, index: int = 0, n_rooms: int | None = None) -> Hou
 def _open_pockets(house: House) -> House:
     """Remove furniture that walls in pockets of free space, until free space is one piece.
 
-    Room-level placement checks already keep each room walkable; this pass catches the few
-    pockets that only appear at the whole-house grid's cell alignment.
+    Room-level placement checks already keep each room walkable; this pass catches the rare
+    pockets that only appear at the whole-house grid's cell alignment. Of the floor objects
+    nearest the smallest pocket, it removes the first whose removal joins the pocket up.
     """
     for _ in range(MAX_POCKET_FIXES):
         grid = OccupancyGrid(house)
         labels, n = ndimage.label(grid.free)
         if n <= 1:
             return house
-        sizes = np.bincount(labels.ravel())
-        sizes[0] = 0
-        pocket = np.argwhere((labels != sizes.argmax()) & (labels > 0))
-        py, px = (pocket.mean(axis=0) + 0.5) * grid.cell + np.array(grid.origin[::-1])
-        floor = [o for o in house.objects if o.on_floor]
-        culprit = min(floor, key=lambda o: _rect_distance(o.footprint, px, py))
-        house = _without(house, culprit.id)
+        sizes = np.bincount(labels.ravel())[1:]
+        pocket = labels == 1 + int(sizes.argmin())
+        near = ndimage.distance_transform_edt(~pocket) * grid.cell
+        floor = sorted(
+            (o for o in house.objects if o.on_floor),
+            key=lambda o: _mask_distance(grid, near, o.footprint),
+        )
+        if not floor:
+            break
+        for o in floor[:POCKET_CANDIDATES]:
+            trial = _without(house, o.id)
+            if OccupancyGrid(trial).components() < n:
+                house = trial
+                break
+        else:
+            house = _without(house, floor[0].id)
     raise PlacementError(f"house {house.id}: free space still split after {MAX_POCKET_FIXES} fixes")
 
 
-def _rect_distance(r: tuple[float, float, float, float], x: float, y: float) -> float:
-    dx = max(r[0] - x, 0.0, x - r[2])
-    dy = max(r[1] - y, 0.0, y - r[3])
-    return float(np.hypot(dx, dy))
+def _mask_distance(grid: OccupancyGrid, near: np.ndarray, rect) -> float:
+    """Smallest value of the distance field ``near`` over the cells of rectangle ``rect``."""
+    j0, i0 = grid.world_to_cell(rect[0], rect[1])
+    j1, i1 = grid.world_to_cell(rect[2], rect[3])
+    return float(near[max(i0, 0) : i1 + 1, max(j0, 0) : j1 + 1].min())
 
 
 def _without(house: House, object_id: int) -> House:

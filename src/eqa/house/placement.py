@@ -22,6 +22,8 @@ DOOR_CLEARANCE = 0.9  # depth kept free in front of a door (m)
 WALKWAY = 0.6  # minimum distance of "middle" objects from the walls (m)
 REACH = 0.7  # a floor object must have walkable space within this distance (m)
 CHECK_CELL = 0.1  # resolution of the walkability check (m)
+CHECK_MARGIN = 0.06  # body radius added in the walkability check (m)
+POCKET_MARGIN = 0.03  # body radius removed in the pocket check (m)
 
 
 @dataclass
@@ -309,14 +311,11 @@ class RoomPlacer:
             return False
         return self._walkable([q.footprint for q in self.placed if q.relation is None] + [fp])
 
-    def _walkable(self, footprints: list[Rect]) -> bool:
-        """Free space stays one piece that touches every door and comes near every object."""
+    def _free(self, footprints: list[Rect], r: float, cell: float) -> np.ndarray:
+        """Cells (at ``cell`` m) whose centre a disc of radius ``r`` can occupy."""
         x0, y0, x1, y1 = self.interior
-        nx = int(np.ceil((x1 - x0) / CHECK_CELL))
-        ny = int(np.ceil((y1 - y0) / CHECK_CELL))
-        xs = x0 + (np.arange(nx) + 0.5) * CHECK_CELL
-        ys = y0 + (np.arange(ny) + 0.5) * CHECK_CELL
-        r = AGENT.radius + 0.02
+        xs = x0 + (np.arange(int(np.ceil((x1 - x0) / cell))) + 0.5) * cell
+        ys = y0 + (np.arange(int(np.ceil((y1 - y0) / cell))) + 0.5) * cell
         free = (
             (xs[None, :] > x0 + r)
             & (xs[None, :] < x1 - r)
@@ -327,10 +326,22 @@ class RoomPlacer:
             dx = np.maximum(np.maximum(fx0 - xs, xs - fx1), 0.0)
             dy = np.maximum(np.maximum(fy0 - ys, ys - fy1), 0.0)
             free &= dx[None, :] ** 2 + dy[:, None] ** 2 > r * r
-        # One component only: pockets walled in by furniture would split the house's free space.
-        labels, n = ndimage.label(free)
-        if n != 1:
+        return free
+
+    def _walkable(self, footprints: list[Rect]) -> bool:
+        """Free space stays one piece that touches every door and comes near every object.
+
+        Checked twice, to survive any alignment of the house's grid: with a body wider than
+        the agent's (every passage kept is a grid cell wider than needed), and, at a finer
+        resolution, with a narrower one (no pocket the agent would fit in gets walled in).
+        """
+        if ndimage.label(self._free(footprints, AGENT.radius - POCKET_MARGIN, 0.05))[1] != 1:
             return False
+        free = self._free(footprints, AGENT.radius + CHECK_MARGIN, CHECK_CELL)
+        if ndimage.label(free)[1] != 1:
+            return False
+        x0, y0, _, _ = self.interior
+        ny, nx = free.shape
         for ex, ey in self.entries:
             j = min(max(int((ex - x0) / CHECK_CELL), 0), nx - 1)
             i = min(max(int((ey - y0) / CHECK_CELL), 0), ny - 1)
