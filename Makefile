@@ -26,7 +26,9 @@ test: lint
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[bench]'
 	$(BIN)/eqa bench houses --json
+	$(BIN)/eqa bench sim --json
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache .ruff_cache

@@ -11,7 +11,7 @@ from eqa.house.catalog import (
     SEMANTIC_ID,
 )
 from eqa.house.generate import generate_house
-from eqa.house.mesh import PRIMITIVES, export_glb, house_mesh
+from eqa.house.mesh import PRIMITIVES, export_glb, house_mesh, primitive
 
 PLACEMENTS = {"wall", "corner", "middle", "beside", "on", "above"}
 
@@ -35,6 +35,18 @@ def test_catalogue_is_complete_and_consistent():
             assert c.supports and all(s in CATEGORY for s in c.supports), c.name
     for room, anchors in ANCHORS.items():
         assert all(room in CATEGORY[a].rooms for a in anchors)
+
+
+def test_primitives_are_closed_and_wound_outwards():
+    for name in PRIMITIVES:
+        for segments in (6, 8, 12):
+            p, n = primitive(name, segments)
+            tri = p.reshape(-1, 3, 3)
+            assert tri.min() >= -1e-9 and tri.max() <= 1 + 1e-9, name
+            cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            assert np.all((cross * n.reshape(-1, 3, 3).mean(axis=1)).sum(axis=1) > 0), name
+            # Closed surface: the signed volume is positive and the faces' areas cancel out.
+            assert np.abs(cross.sum(axis=0)).max() < 1e-9, name
 
 
 def test_mesh_ids_match_the_house():

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+import subprocess
+import sys
 import tempfile
 import time
 from typing import Any
+
+import numpy as np
 
 
 def machine() -> dict[str, Any]:
@@ -52,3 +57,159 @@ def bench_houses(n: int = 767, seed: int = 0, workers: int = 2) -> dict[str, Any
         "target_seconds": 60,
         "machine": machine(),
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# Simulator
+
+MINIWORLD_SCENES = ("MiniWorld-ThreeRooms-v0", "MiniWorld-FourRooms-v0", "MiniWorld-Maze-v0")
+
+_MINIWORLD_SCRIPT = """
+import json, sys, time
+import pyglet
+pyglet.options["headless"] = True
+import gymnasium as gym
+import miniworld  # noqa: F401  (registers the MiniWorld envs)
+sizes, scenes, frames = json.loads(sys.argv[1])
+out = {}
+for size in sizes:
+    out[str(size)] = {}
+    for name in scenes:
+        env = gym.make(name, obs_width=size, obs_height=size)
+        env.reset(seed=0)
+        u = env.unwrapped
+        for _ in range(10):
+            u.render_obs()
+        t = time.perf_counter()
+        for _ in range(frames):
+            u.render_obs()
+        render_fps = frames / (time.perf_counter() - t)
+        t = time.perf_counter()
+        for _ in range(frames):
+            _, _, term, trunc, _ = env.step(env.action_space.sample())
+            if term or trunc:
+                env.reset()
+        step_fps = frames / (time.perf_counter() - t)
+        out[str(size)][name] = {"render_fps": render_fps, "step_fps": step_fps}
+        env.close()
+print(json.dumps(out))
+"""
+
+_RSS_SCRIPT = """
+import json, sys
+from eqa.house.generate import generate_house
+from eqa.house.grid import OccupancyGrid
+from eqa.house.mesh import house_mesh
+from eqa.sim.agent import Collider
+from eqa.sim.render import Renderer
+
+def rss_mb():
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+
+n = int(sys.argv[1])
+r = Renderer(224)
+r.load(house_mesh(generate_house(99, 0)))
+r.render(1.0, 1.0, 0.0)
+base = rss_mb()
+keep = []
+for i in range(n):
+    h = generate_house(0, i)
+    g = OccupancyGrid(h)
+    g.graph  # the geodesic graph, as used by every episode with a target
+    m = house_mesh(h)
+    rr = Renderer(224, ctx=r.ctx)
+    rr.load(m)
+    rr.render(1.0, 1.0, 0.0)
+    keep.append((h, g, Collider(h), m, rr))
+print(json.dumps({"per_house_mb": (rss_mb() - base) / n, "base_mb": base}))
+"""
+
+
+def _free_poses(house, n: int, rng) -> list[tuple[float, float, float]]:
+    from eqa.house.grid import OccupancyGrid
+
+    g = OccupancyGrid(house)
+    cells = np.argwhere(g.free)
+    picks = cells[rng.integers(len(cells), size=n)]
+    return [(*g.cell_to_world(int(i), int(j)), float(rng.uniform(0, 2 * np.pi))) for i, j in picks]
+
+
+def bench_sim(
+    sizes: tuple[int, ...] = (128, 224),
+    n_houses: int = 5,
+    frames: int = 200,
+    seed: int = 0,
+    miniworld: bool = True,
+) -> dict[str, Any]:
+    """Frames per second of RGB + depth + semantic rendering, beside MiniWorld's, and memory."""
+    from eqa.house.generate import generate_house
+    from eqa.house.mesh import house_mesh
+    from eqa.sim.env import EmbodiedQAEnv
+    from eqa.sim.render import Renderer
+
+    rng = np.random.default_rng(seed)
+    houses = [generate_house(seed, i) for i in range(n_houses)]
+    poses = [_free_poses(h, frames, rng) for h in houses]
+    meshes = [house_mesh(h) for h in houses]
+    result: dict[str, Any] = {"sizes": {}, "houses": n_houses, "frames_per_house": frames}
+    for size in sizes:
+        with Renderer(size) as r:
+            elapsed = 0.0
+            for m, ps in zip(meshes, poses, strict=True):
+                r.load(m)
+                r.render(*ps[0])
+                t = time.perf_counter()
+                for p in ps:
+                    r.render(*p)
+                elapsed += time.perf_counter() - t
+        env = EmbodiedQAEnv(houses=houses, size=size)
+        env.reset(seed=seed)
+        actions = rng.integers(0, 3, size=frames * n_houses)
+        t = time.perf_counter()
+        for a in actions:
+            _, _, term, trunc, _ = env.step(int(a))
+            if term or trunc:
+                env.reset()
+        env_fps = len(actions) / (time.perf_counter() - t)
+        env.close()
+        result["sizes"][str(size)] = {
+            "eqa_fps": round(n_houses * frames / elapsed, 1),
+            "eqa_env_step_fps": round(env_fps, 1),
+        }
+    if miniworld:
+        mw = _run_json(_MINIWORLD_SCRIPT, json.dumps([list(sizes), MINIWORLD_SCENES, frames]))
+        for size in sizes:
+            entry = result["sizes"][str(size)]
+            if mw is None:
+                entry.update(miniworld_fps=None, ratio=None)
+                continue
+            scenes = mw[str(size)]
+            fps = float(np.mean([s["render_fps"] for s in scenes.values()]))
+            entry["miniworld_fps"] = round(fps, 1)
+            entry["miniworld_step_fps"] = round(
+                float(np.mean([s["step_fps"] for s in scenes.values()])), 1
+            )
+            entry["miniworld_scenes"] = {
+                k: {kk: round(vv, 1) for kk, vv in v.items()} for k, v in scenes.items()
+            }
+            entry["ratio"] = round(entry["eqa_fps"] / fps, 2)
+        if mw is None:
+            result["miniworld_note"] = "miniworld is not installed: pip install -e '.[bench]'"
+    rss = _run_json(_RSS_SCRIPT, "10")
+    result["house_rss_mb"] = None if rss is None else round(rss["per_house_mb"], 2)
+    result["sensors"] = ["rgb", "depth", "semantic"]
+    result["machine"] = machine()
+    return result
+
+
+def _run_json(script: str, arg: str) -> dict | None:
+    """Run ``script`` in a fresh interpreter (clean GL state and memory); parse its JSON."""
+    proc = subprocess.run(
+        [sys.executable, "-c", script, arg], capture_output=True, text=True, timeout=900
+    )
+    if proc.returncode != 0:
+        return None
+    return json.loads(proc.stdout.strip().splitlines()[-1])

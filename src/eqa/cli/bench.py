@@ -26,3 +26,21 @@ def houses(
         emit_json(r)
     else:
         console.print(r)
+
+
+@app.command()
+def sim(
+    sizes: str = typer.Option("128,224", "--sizes", help="Comma-separated image sides."),
+    houses: int = typer.Option(5, "--houses", min=1, help="Generated houses to render in."),
+    frames: int = typer.Option(200, "--frames", min=10, help="Random free poses per house."),
+    miniworld: bool = typer.Option(True, "--miniworld/--no-miniworld", help="Measure MiniWorld."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """Rendering FPS (RGB + depth + semantic), env step FPS, MiniWorld beside it, RSS per house."""
+    from eqa.benchmarks import bench_sim
+
+    r = bench_sim(tuple(int(s) for s in sizes.split(",")), houses, frames, miniworld=miniworld)
+    if as_json:
+        emit_json(r)
+    else:
+        console.print(r)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from eqa.cli import bench, demo, houses
+from eqa.cli import bench, demo, houses, sim
 
 app = typer.Typer(
     help="Embodied Question Answering on procedurally generated houses, on a CPU.",
@@ -12,6 +12,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.add_typer(houses.app, name="houses")
+app.add_typer(sim.app, name="sim")
 app.add_typer(bench.app, name="bench")
 app.command(name="demo")(demo.demo)
 

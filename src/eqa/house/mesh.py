@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from eqa.house.catalog import (
 from eqa.house.model import House, HouseObject
 from eqa.house.walls import wall_pieces
 
-SEGMENTS = 14  # around cylinders, cones and spheres
+SEGMENTS = 12  # around cylinders, cones and spheres
 
 
 @dataclass
@@ -88,16 +89,16 @@ def _unit_box() -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(p), np.concatenate(n).astype(np.float64)
 
 
-def _ring(k: int = SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
+def _ring(k: int) -> tuple[np.ndarray, np.ndarray]:
     t = np.linspace(0, 2 * np.pi, k + 1)
     return np.cos(t), np.sin(t)
 
 
-def _unit_cylinder(top_radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def _unit_cylinder(top_radius: float, segments: int) -> tuple[np.ndarray, np.ndarray]:
     """Cylinder (or cone when ``top_radius`` is 0) along z, inscribed in the unit cube."""
-    c, s = _ring()
+    c, s = _ring(segments)
     p, n = [], []
-    for k in range(SEGMENTS):
+    for k in range(segments):
         a0 = np.array([0.5 + 0.5 * c[k], 0.5 + 0.5 * s[k], 0.0])
         a1 = np.array([0.5 + 0.5 * c[k + 1], 0.5 + 0.5 * s[k + 1], 0.0])
         b0 = np.array([0.5 + 0.5 * top_radius * c[k], 0.5 + 0.5 * top_radius * s[k], 1.0])
@@ -115,22 +116,22 @@ def _unit_cylinder(top_radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
             n.append([(0, 0, 1)] * 3)
     pos = np.array([v for tri in p for v in tri], dtype=np.float64)
     nor = np.array([v for tri in n for v in tri], dtype=np.float64)
-    return pos, nor
+    return _drop_degenerate((pos, nor))
 
 
-def _unit_sphere(rings: int = 8) -> tuple[np.ndarray, np.ndarray]:
-    c, s = _ring()
-    lat = np.linspace(-np.pi / 2, np.pi / 2, rings + 1)
+def _unit_sphere(segments: int) -> tuple[np.ndarray, np.ndarray]:
+    c, s = _ring(segments)
+    lat = np.linspace(-np.pi / 2, np.pi / 2, max(3, segments // 2) + 1)
     p = []
-    for i in range(rings):
-        for k in range(SEGMENTS):
+    for i in range(len(lat) - 1):
+        for k in range(segments):
             pts = [
                 (np.cos(lat[a]) * c[b], np.cos(lat[a]) * s[b], np.sin(lat[a]))
                 for a, b in ((i, k), (i, k + 1), (i + 1, k + 1), (i + 1, k))
             ]
             p += [pts[0], pts[1], pts[2], pts[0], pts[2], pts[3]]
     unit = np.array(p, dtype=np.float64)
-    return 0.5 + 0.5 * unit, unit.copy()
+    return _drop_degenerate((0.5 + 0.5 * unit, unit.copy()))
 
 
 def _drop_degenerate(prim: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -142,20 +143,30 @@ def _drop_degenerate(prim: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, n
 
 
 _BOX = _unit_box()
-_CYL = _unit_cylinder(1.0)
-_CONE = _drop_degenerate(_unit_cylinder(0.0))
-_SPHERE = _drop_degenerate(_unit_sphere())
-# Cylinders along x or y: permute the z-axis cylinder's coordinates (keeps winding: cyclic).
-_CYLX = (_CYL[0][:, [2, 0, 1]], _CYL[1][:, [2, 0, 1]])
-_CYLY = (_CYL[0][:, [1, 2, 0]], _CYL[1][:, [1, 2, 0]])
-PRIMITIVES = {
-    "box": _BOX,
-    "cyl": _CYL,
-    "cylx": _CYLX,
-    "cyly": _CYLY,
-    "cone": _CONE,
-    "sphere": _SPHERE,
-}
+BOX_FACES = ("-z", "+z", "-y", "+y", "-x", "+x")  # order of the box's quads (6 vertices each)
+
+
+@cache
+def primitive(name: str, segments: int = SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle list (positions, normals) of a unit primitive with ``segments`` around."""
+    if name == "box":
+        return _BOX
+    if name == "sphere":
+        return _unit_sphere(segments)
+    if name == "cone":
+        return _unit_cylinder(0.0, segments)
+    p, n = _unit_cylinder(1.0, segments)
+    # Cylinders along x or y: permute the z-axis cylinder's coordinates (cyclic: keeps winding).
+    axes = {"cyl": [0, 1, 2], "cylx": [2, 0, 1], "cyly": [1, 2, 0]}[name]
+    return p[:, axes], n[:, axes]
+
+
+PRIMITIVES = ("box", "cyl", "cylx", "cyly", "cone", "sphere")
+
+
+def segments_for(extent: float) -> int:
+    """Segments around a round part whose largest side is ``extent`` metres (static LOD)."""
+    return 6 if extent < 0.15 else 8 if extent < 0.4 else SEGMENTS
 
 
 # ---------------------------------------------------------------------------------------------
@@ -169,9 +180,13 @@ class _Builder:
         nor = nor / np.linalg.norm(nor, axis=1, keepdims=True)
         self.parts.append((pos, nor, rgb, instance, category, room))
 
-    def box(self, lo, hi, rgb, instance: int, category: int, room: int) -> None:
+    def box(self, lo, hi, rgb, instance: int, category: int, room: int, faces=BOX_FACES) -> None:
+        """An axis-aligned box from ``lo`` to ``hi`` with only the named ``faces``."""
         lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-        self.add(lo + _BOX[0] * (hi - lo), _BOX[1].copy(), rgb, instance, category, room)
+        keep = np.concatenate(
+            [np.arange(6 * i, 6 * i + 6) for i, f in enumerate(BOX_FACES) if f in faces]
+        )
+        self.add(lo + _BOX[0][keep] * (hi - lo), _BOX[1][keep], rgb, instance, category, room)
 
     def build(self) -> Mesh:
         counts = [len(p[0]) for p in self.parts]
@@ -193,8 +208,8 @@ def _object_parts(b: _Builder, o: HouseObject) -> None:
     rot = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
     centre = np.array([o.position[0], o.position[1], o.position[2]])
     for prim, x0, x1, y0, y1, z0, z1, role in cat.unit_parts:
-        unit_p, unit_n = PRIMITIVES[prim]
         lo, hi = np.array([x0, y0, z0]), np.array([x1, y1, z1])
+        unit_p, unit_n = primitive(prim, segments_for(float(((hi - lo) * size).max())))
         local = (lo + unit_p * (hi - lo) - [0.5, 0.5, 0.0]) * size
         # Normals of a scaled shape scale by the inverse of the scale (then renormalise).
         scale = (hi - lo) * size
@@ -235,11 +250,20 @@ def house_mesh(house: House, ceiling: bool = True) -> Mesh:
         for side, room in ((-1, p.low), (1, p.high)):
             rgb = house.rooms[room].wall_rgb if room >= 0 else EXTERIOR_RGB
             lo_t, hi_t = (p.coord - half, p.coord) if side < 0 else (p.coord, p.coord + half)
+            # Only faces one can see: the side facing the room, the two ends (door jambs), the
+            # top of a railing and the underside of a lintel; the face between the two
+            # half-slabs and those hidden by floor and ceiling are left out.
+            ends = ("-y", "+y") if p.axis == "x" else ("-x", "+x")
+            faces = [("-" if side < 0 else "+") + p.axis, *ends]
+            if p.z[1] < h - 1e-6:
+                faces.append("+z")
+            if p.z[0] > 1e-6:
+                faces.append("-z")
             if p.axis == "x":
                 lo, hi = (lo_t, a, p.z[0]), (hi_t, c, p.z[1])
             else:
                 lo, hi = (a, lo_t, p.z[0]), (c, hi_t, p.z[1])
-            b.box(lo, hi, rgb, 0, wall_id, room + 1)
+            b.box(lo, hi, rgb, 0, wall_id, room + 1, faces)
     for o in house.objects:
         _object_parts(b, o)
     return b.build()

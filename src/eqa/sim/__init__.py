@@ -1,0 +1,1 @@
+"""The simulator: renderer, agent motion, Gymnasium environment, maps."""
