@@ -180,7 +180,19 @@ def bench_sim(
             "eqa_env_step_fps": round(env_fps, 1),
         }
     if miniworld:
-        mw = _run_json(_MINIWORLD_SCRIPT, json.dumps([list(sizes), MINIWORLD_SCENES, frames]))
+        # MiniWorld gets the better of Mesa's default threading and inline rasterisation.
+        args = json.dumps([list(sizes), MINIWORLD_SCENES, frames])
+        runs = [_run_json(_MINIWORLD_SCRIPT, args, {"LP_NUM_THREADS": t}) for t in (None, "0")]
+        runs = [r for r in runs if r is not None]
+        mw = None
+        if runs:
+            mw = {
+                size: {
+                    scene: {k: max(r[size][scene][k] for r in runs) for k in runs[0][size][scene]}
+                    for scene in runs[0][size]
+                }
+                for size in runs[0]
+            }
         for size in sizes:
             entry = result["sizes"][str(size)]
             if mw is None:
@@ -205,10 +217,20 @@ def bench_sim(
     return result
 
 
-def _run_json(script: str, arg: str) -> dict | None:
+def _run_json(script: str, arg: str, env: dict[str, str | None] | None = None) -> dict | None:
     """Run ``script`` in a fresh interpreter (clean GL state and memory); parse its JSON."""
+    environ = dict(os.environ)
+    for k, v in (env or {}).items():
+        if v is None:
+            environ.pop(k, None)
+        else:
+            environ[k] = v
     proc = subprocess.run(
-        [sys.executable, "-c", script, arg], capture_output=True, text=True, timeout=900
+        [sys.executable, "-c", script, arg],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=environ,
     )
     if proc.returncode != 0:
         return None

@@ -12,12 +12,17 @@ from eqa.cli.common import console, progress_bar
 def demo(
     out: Path = typer.Option(Path("demo_out"), "--out", help="Folder for everything it writes."),
 ) -> None:
-    """Generate a few houses and draw their maps and meshes."""
+    """Generate a few houses, draw their maps and meshes, and walk an agent through one."""
+    import imageio.v3 as iio
+    import numpy as np
+
     from eqa.house.generate import house_filename, write_houses
     from eqa.house.mesh import export_glb
     from eqa.house.model import load_house
     from eqa.house.stats import house_stats
     from eqa.house.topdown import save_map
+    from eqa.sim.env import EmbodiedQAEnv
+    from eqa.sim.views import save_triple
 
     n, seed = 4, 0
     folder = out / "houses"
@@ -34,4 +39,32 @@ def demo(
         f"{s['houses']} houses, {len(s['object_categories'])} object categories, "
         f"disconnected {s['disconnected']}, overlapping objects {s['overlapping_objects']}"
     )
-    console.print(f"maps: {out}/*_map.png   meshes: {out}/*.glb   houses: {folder}/")
+
+    # The simulator: a random walk (forward-biased) in the first house, from its own eyes.
+    env = EmbodiedQAEnv(houses=houses[:1], size=224)
+    obs, info = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    frames = [obs["rgb"]]
+    with progress_bar("random walk", 60) as advance:
+        for _ in range(60):
+            action = int(rng.choice(3, p=[0.6, 0.2, 0.2]))
+            obs, _, terminated, truncated, info = env.step(action)
+            frames.append(obs["rgb"])
+            advance()
+            if terminated or truncated:
+                break
+    save_triple(
+        env.last_frame, out / "view.png", f"{info['house']} after the walk, in the {info['room']}"
+    )
+    iio.imwrite(out / "walk.gif", np.stack(frames), duration=100, loop=0)
+    iio.imwrite(out / "walk_map.png", env.topdown())
+    env.close()
+    target = houses[0].objects[info["target_object"]].category
+    console.print(
+        f"walked {len(frames) - 1} actions, ending in the {info['room']}, "
+        f"{info['distance']:.2f} m (geodesic) from the target, a {target}"
+    )
+    console.print(
+        f"maps: {out}/*_map.png   meshes: {out}/*.glb   egocentric view: {out}/view.png   "
+        f"walk: {out}/walk.gif, {out}/walk_map.png   houses: {folder}/"
+    )

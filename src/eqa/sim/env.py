@@ -275,6 +275,11 @@ class EmbodiedQAEnv(gym.Env):
             return self._frame.rgb.copy()
         return None
 
+    @property
+    def last_frame(self) -> Frame | None:
+        """The full last rendered frame (RGB, depth and ids), or None before reset."""
+        return self._frame
+
     def topdown(self, size_px: int = 480) -> np.ndarray:
         """Top-down map of the current house with the agent's path and pose (RGB array)."""
         from eqa.sim.views import topdown_frame

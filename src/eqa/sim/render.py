@@ -14,6 +14,7 @@ Images are returned top row first, as numpy arrays that own their memory.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,6 +77,11 @@ def create_context():
         raise RendererUnavailable(
             f"moderngl is not installed ({e}); run `pip install moderngl` or `make demo`"
         ) from None
+    # llvmpipe hands each frame to rasteriser threads and waits for them; for frames this
+    # small the hand-off costs more than it saves (measured: 2.6k vs 1.6k FPS at 128 px), and
+    # rendering inline leaves the other cores to other environments. Set LP_NUM_THREADS
+    # yourself to override; it only matters to Mesa's software rasteriser.
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     try:
         return moderngl.create_context(standalone=True, backend="egl", require=430)
     except Exception as e:
