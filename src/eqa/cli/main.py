@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from eqa.cli import bench, demo, houses, sim
+from eqa.cli import bench, dataset, demo, houses, sim
 
 app = typer.Typer(
     help="Embodied Question Answering on procedurally generated houses, on a CPU.",
@@ -13,6 +13,7 @@ app = typer.Typer(
 )
 app.add_typer(houses.app, name="houses")
 app.add_typer(sim.app, name="sim")
+app.add_typer(dataset.app, name="dataset")
 app.add_typer(bench.app, name="bench")
 app.command(name="demo")(demo.demo)
 

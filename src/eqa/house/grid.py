@@ -199,6 +199,20 @@ class OccupancyGrid:
         return self.distance_to(mask)
 
 
+def object_region(grid: OccupancyGrid, house: House, object_id: int, margin: float) -> np.ndarray:
+    """Free cells of the object's room within ``margin`` metres of its footprint (bool mask).
+
+    This is the target region of a question about the object: the agent is "there" (distance
+    0) anywhere in it.
+    """
+    o = house.objects[object_id]
+    x0, y0, x1, y1 = o.footprint
+    dx = np.maximum(np.maximum(x0 - grid.xs, grid.xs - x1), 0.0)
+    dy = np.maximum(np.maximum(y0 - grid.ys, grid.ys - y1), 0.0)
+    near = dy[:, None] ** 2 + dx[None, :] ** 2 <= margin**2
+    return near & grid.free & (grid.room_id == o.room)
+
+
 def _shifted(f: np.ndarray, oi: int, oj: int, di: int, dj: int) -> np.ndarray:
     """``f[i + oi, j + oj]`` for every source cell (i, j) whose move (di, dj) stays in the grid."""
     h, w = f.shape

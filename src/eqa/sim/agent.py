@@ -13,14 +13,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eqa.house.grid import obstacle_rects
+from eqa.house.grid import OccupancyGrid
 from eqa.house.model import House
-from eqa.params import AGENT
+from eqa.params import AGENT, WORLD
 
 FORWARD, TURN_LEFT, TURN_RIGHT, STOP = 0, 1, 2, 3
 ACTION_NAMES = ("forward", "turn_left", "turn_right", "stop")
 N_HEADINGS = round(360 / AGENT.turn_deg)
 SWEEP_STEP = 0.05  # spacing of the collision checks along a forward move (m)
+FORWARD_SAMPLES = math.ceil(AGENT.forward_step / SWEEP_STEP - 1e-9)
 
 
 @dataclass(frozen=True)
@@ -52,32 +53,47 @@ def heading_from_yaw(yaw: float) -> int:
 
 
 class Collider:
-    """Exact collision test of the agent's disc against walls and floor objects of a house.
+    """Collision test of the agent's disc against walls and floor objects of a house.
 
     A position is free when it lies inside a room and the disc of radius ``radius`` around it
-    touches no wall and no floor-standing object. This is the same predicate the occupancy grid
-    applies to cell centres.
+    touches no wall and no floor-standing object. The predicate is evaluated once, exactly, at
+    the centres of a fine raster (a fifth of the occupancy grid's cell, aligned with it, so the
+    two agree at every grid cell centre); a query looks up the raster cell holding the point.
+    The motion model is thus exact to 2 cm and costs one array lookup per test, which is what
+    lets the expert planner simulate millions of moves.
     """
 
-    def __init__(self, house: House, radius: float = AGENT.radius):
-        """Collect the obstacle rectangles and room rectangles of ``house``."""
+    SUBDIVISION = 5  # odd, so that each grid cell centre is a raster cell centre
+
+    def __init__(self, house: House, radius: float = AGENT.radius, cell: float = WORLD.grid_cell):
+        """Rasterise the free space of ``house`` at ``cell / SUBDIVISION`` metres."""
+        fine = OccupancyGrid(house, cell=cell / self.SUBDIVISION, radius=radius)
         self.radius = radius
-        self.rects = np.array(obstacle_rects(house), dtype=np.float64).reshape(-1, 4)
-        self.rooms = np.array([r.bbox for r in house.rooms], dtype=np.float64)
+        self.cell = fine.cell
+        self.origin = fine.origin
+        self.shape = fine.shape
+        self.free_raster = fine.free
 
     def free(self, x: float, y: float) -> bool:
         """True when the agent can stand at (x, y)."""
-        r = self.rooms
-        if not ((r[:, 0] <= x) & (x < r[:, 2]) & (r[:, 1] <= y) & (y < r[:, 3])).any():
-            return False
-        o = self.rects
-        dx = np.maximum(np.maximum(o[:, 0] - x, x - o[:, 2]), 0.0)
-        dy = np.maximum(np.maximum(o[:, 1] - y, y - o[:, 3]), 0.0)
-        return bool((dx * dx + dy * dy > self.radius * self.radius).all())
+        i = math.floor((y - self.origin[1]) / self.cell)
+        j = math.floor((x - self.origin[0]) / self.cell)
+        return 0 <= i < self.shape[0] and 0 <= j < self.shape[1] and bool(self.free_raster[i, j])
+
+    def free_many(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Vectorised :meth:`free` over arrays of positions."""
+        i = np.floor((y - self.origin[1]) / self.cell).astype(np.int64)
+        j = np.floor((x - self.origin[0]) / self.cell).astype(np.int64)
+        ok = (i >= 0) & (i < self.shape[0]) & (j >= 0) & (j < self.shape[1])
+        out = np.zeros(np.shape(x), dtype=bool)
+        out[ok] = self.free_raster[i[ok], j[ok]]
+        return out
 
     def path_free(self, x0: float, y0: float, x1: float, y1: float) -> bool:
         """True when the disc can slide straight from (x0, y0) to (x1, y1)."""
-        n = max(1, math.ceil(math.hypot(x1 - x0, y1 - y0) / SWEEP_STEP))
+        # The tolerance keeps a forward step at exactly FORWARD_SAMPLES checks, whatever the
+        # rounding of its length: the expert planner checks the same points.
+        n = max(1, math.ceil(math.hypot(x1 - x0, y1 - y0) / SWEEP_STEP - 1e-9))
         return all(
             self.free(x0 + (x1 - x0) * k / n, y0 + (y1 - y0) * k / n) for k in range(1, n + 1)
         )

@@ -12,7 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from eqa.house.generate import generate_house
-from eqa.house.grid import OccupancyGrid
+from eqa.house.grid import OccupancyGrid, object_region
 from eqa.house.mesh import house_mesh
 from eqa.house.model import House, load_house
 from eqa.params import AGENT
@@ -43,16 +43,6 @@ class _HouseState:
     grid: OccupancyGrid
     collider: Collider
     free_cells: np.ndarray  # (N, 2) row, col of free cells
-
-
-def object_target_region(grid: OccupancyGrid, house: House, object_id: int) -> np.ndarray:
-    """Free cells of the object's room within TARGET_MARGIN of its footprint (boolean mask)."""
-    o = house.objects[object_id]
-    x0, y0, x1, y1 = o.footprint
-    dx = np.maximum(np.maximum(x0 - grid.xs, grid.xs - x1), 0.0)
-    dy = np.maximum(np.maximum(y0 - grid.ys, grid.ys - y1), 0.0)
-    near = dy[:, None] ** 2 + dx[None, :] ** 2 <= TARGET_MARGIN**2
-    return near & grid.free & (grid.room_id == o.room)
 
 
 class EmbodiedQAEnv(gym.Env):
@@ -198,7 +188,7 @@ class EmbodiedQAEnv(gym.Env):
             self.target_object = None
         self._distance_field = None
         if self.target_object is not None:
-            region = object_target_region(st.grid, st.house, self.target_object)
+            region = object_region(st.grid, st.house, self.target_object, TARGET_MARGIN)
             if region.any():
                 self._distance_field = st.grid.distance_to(region)
         question = np.zeros(QUESTION_LENGTH, dtype=np.int64)

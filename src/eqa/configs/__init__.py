@@ -1,0 +1,1 @@
+"""Presets shipped with the package (dataset presets in datasets.toml)."""

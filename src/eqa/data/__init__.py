@@ -1,0 +1,1 @@
+"""Datasets: building, saving, loading and validating; frame and feature caches."""

@@ -1,0 +1,160 @@
+"""Building a dataset: houses -> questions -> entropy filter -> expert paths -> dataset.json.
+
+Every stage writes its result per house under ``DIR/work/`` (atomically, tagged with the config's
+fingerprint), so an interrupted build resumes where it stopped and a finished stage is never
+redone; ``DIR/dataset.json`` is written last. Expert paths, the slow stage, run in worker
+processes (one renderer per worker).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eqa.data.config import DatasetConfig
+from eqa.data.format import assemble, save_dataset
+from eqa.house.generate import house_filename, write_houses
+from eqa.house.model import atomic_write_text, load_house
+from eqa.questions.engine import Question, entropy_filter, house_questions
+
+
+def _read_cache(path: Path, fingerprint: str) -> dict | None:
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return d if d.get("fingerprint") == fingerprint else None
+
+
+def build_dataset(
+    cfg: DatasetConfig,
+    out: str | os.PathLike,
+    workers: int = 2,
+    progress: Callable[[str, int], Any] | None = None,
+) -> dict[str, Any]:
+    """Build (or resume) the dataset of ``cfg`` into folder ``out``; returns its summary.
+
+    Args:
+        cfg: the build configuration.
+        out: output folder: ``houses/``, ``work/`` and ``dataset.json`` go there.
+        workers: processes for the expert stage.
+        progress: ``progress(description, total)`` returns a context manager yielding
+            ``advance(k)``; None for silence.
+    """
+    out = Path(out)
+    bar = progress or (lambda d, t: _Silent())
+    fp = cfg.fingerprint()
+    houses_dir = out / "houses"
+    with bar("houses", cfg.houses) as advance:
+        write_houses(cfg.seed, cfg.houses, houses_dir, workers=workers, progress=advance)
+    paths = [houses_dir / house_filename(cfg.seed, i) for i in range(cfg.houses)]
+
+    # 1. Candidate questions per house (fast; cached so that a resume skips it).
+    candidates: dict[str, list[Question]] = {}
+    removed: Counter = Counter()
+    with bar("questions", cfg.houses) as advance:
+        for p in paths:
+            cache = out / "work" / "questions" / p.name
+            d = _read_cache(cache, fp)
+            if d is None:
+                qs, rm = house_questions(load_house(p), cfg.question_types, cfg.seed)
+                d = {"fingerprint": fp, "questions": [q.to_dict() for q in qs], "removed": rm}
+                atomic_write_text(cache, json.dumps(d))
+            candidates[p.stem] = [Question(**q) for q in d["questions"]]
+            removed.update(d["removed"])
+            advance(1)
+
+    # 2. Entropy filter over all houses, then at most max_per_type per type and house.
+    flat = [q for qs in candidates.values() for q in qs]
+    kept, entropy_removed = entropy_filter(flat, cfg.min_entropy, cfg.min_count)
+    removed.update(entropy_removed)
+    selected = _sample_per_house(kept, cfg)
+    removed["per-house cap"] += len(kept) - sum(len(v) for v in selected.values())
+
+    # 3. Expert targets and paths per house, in worker processes.
+    jobs = [
+        (str(p), [q.to_dict() for q in selected.get(p.stem, [])], cfg, fp, str(out)) for p in paths
+    ]
+    experts: dict[str, dict] = {}
+    with bar("expert paths", len(jobs)) as advance:
+        if workers <= 1:
+            for job in jobs:
+                hid, res = _expert_job(job)
+                experts[hid] = res
+                advance(1)
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with ctx.Pool(workers) as pool:
+                for hid, res in pool.imap_unordered(_expert_job, jobs):
+                    experts[hid] = res
+                    advance(1)
+    for res in experts.values():
+        removed.update(r["dropped"] for r in res.values() if "dropped" in r)
+
+    dataset = assemble(cfg, [load_house(p) for p in paths], selected, experts, dict(removed))
+    save_dataset(dataset, out / "dataset.json")
+    return dataset["summary"]
+
+
+class _Silent:
+    def __enter__(self):
+        return lambda k=1: None
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _sample_per_house(questions: list[Question], cfg: DatasetConfig) -> dict[str, list[Question]]:
+    """At most ``cfg.max_per_type`` questions per (house, type), drawn with the house's seed."""
+    groups: dict[tuple[str, str], list[Question]] = {}
+    for q in questions:
+        groups.setdefault((q.house, q.type), []).append(q)
+    out: dict[str, list[Question]] = {}
+    for (house, qtype), qs in sorted(groups.items()):
+        index = int(house.rsplit("_", 1)[1])
+        rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, index, sum(map(ord, qtype))]))
+        qs = sorted(qs, key=lambda q: q.id)
+        pick = sorted(rng.choice(len(qs), min(len(qs), cfg.max_per_type), replace=False))
+        out.setdefault(house, []).extend(qs[i] for i in pick)
+    for house in out:
+        out[house].sort(key=lambda q: q.id)
+    return out
+
+
+# -- the expert stage, run in worker processes --------------------------------------------------
+
+_RENDERER = None
+
+
+def _renderer():
+    global _RENDERER
+    if _RENDERER is None:
+        from eqa.expert.viewpoint import VIEW_SIZE
+        from eqa.sim.render import Renderer
+
+        _RENDERER = Renderer(VIEW_SIZE)
+    return _RENDERER
+
+
+def _expert_job(job) -> tuple[str, dict]:
+    """Targets and expert paths for one house's selected questions (cached per house)."""
+    from eqa.expert.paths import house_experts
+
+    path, questions, cfg, fp, out = job
+    path = Path(path)
+    key = f"{fp}:" + ",".join(q["id"] for q in questions)
+    cache = Path(out) / "work" / "expert" / path.name
+    d = _read_cache(cache, key)
+    if d is None:
+        house = load_house(path)
+        results = house_experts(house, [Question(**q) for q in questions], cfg, _renderer())
+        d = {"fingerprint": key, "results": results}
+        atomic_write_text(cache, json.dumps(d))
+    return path.stem, d["results"]

@@ -1,0 +1,1 @@
+"""Expert demonstrations: target viewpoints (best view) and shortest action sequences."""
