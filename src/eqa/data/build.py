@@ -8,6 +8,8 @@ processes (one renderer per worker).
 
 from __future__ import annotations
 
+from eqa.progress import silent
+
 import json
 import multiprocessing
 import os
@@ -49,7 +51,7 @@ def build_dataset(
             ``advance(k)``; None for silence.
     """
     out = Path(out)
-    bar = progress or (lambda d, t: _Silent())
+    bar = progress or silent
     fp = cfg.fingerprint()
     houses_dir = out / "houses"
     with bar("houses", cfg.houses) as advance:
@@ -102,13 +104,6 @@ def build_dataset(
     save_dataset(dataset, out / "dataset.json")
     return dataset["summary"]
 
-
-class _Silent:
-    def __enter__(self):
-        return lambda k=1: None
-
-    def __exit__(self, *exc):
-        return False
 
 
 def _sample_per_house(questions: list[Question], cfg: DatasetConfig) -> dict[str, list[Question]]:

@@ -116,6 +116,9 @@ def save_dataset(dataset: dict, path: str | os.PathLike) -> None:
 def load_dataset(folder: str | os.PathLike, check_houses: bool = True) -> dict:
     """Read and validate ``folder/dataset.json`` (and, by default, its houses' digests).
 
+    The returned dict gains ``fingerprint``: a hash of the file, which caches and checkpoints
+    record so that they are never used with another dataset.
+
     Raises:
         DatasetFormatError: naming the problem and the fix.
     """
@@ -124,7 +127,8 @@ def load_dataset(folder: str | os.PathLike, check_houses: bool = True) -> dict:
     folder = path.parent
     fix = "rebuild it with `eqa dataset build`"
     try:
-        d = json.loads(path.read_text())
+        raw = path.read_bytes()
+        d = json.loads(raw)
     except FileNotFoundError:
         raise DatasetFormatError(f"{path}: no dataset here; {fix}") from None
     except json.JSONDecodeError as e:
@@ -162,6 +166,7 @@ def load_dataset(folder: str | os.PathLike, check_houses: bool = True) -> dict:
             e = q["expert"]
             if len(e["poses"]) != len(e["actions"]) + 1:
                 raise DatasetFormatError(f"{path}: {q['id']}: poses and actions do not match")
+    d["fingerprint"] = hashlib.sha256(raw).hexdigest()[:16]
     if check_houses:
         seed = d["config"]["seed"]
         for hid, digest in d["house_sha256"].items():

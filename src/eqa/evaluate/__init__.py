@@ -1,0 +1,1 @@
+"""Evaluation: metrics, episode runner, tables, oracles and baselines."""

@@ -1,0 +1,74 @@
+"""``eqa eval vqa``: answering on expert (shortest-path) frames, the paper's ShortestPath+VQA row.
+
+The VQA model sees the last 5 frames of each question's expert path; the blind model only the
+question. Both are scored by the rank of the true answer among all answers (ties do not count
+against it), with top-1 accuracy, MR and MRR, 95% bootstrap intervals and a per-type breakdown.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eqa.data.format import load_dataset
+from eqa.evaluate.answers import ranks, report
+from eqa.train.common import load_checkpoint
+from eqa.train.vqa import VQAConfig, features_for, make_model, predict, question_table
+
+SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu"
+
+
+def load_answerer(path, dataset: dict, feature_dim: int):
+    """A trained VQA or blind model; refuses one trained on another dataset version's vocab."""
+    ck = load_checkpoint(path)
+    cfg = VQAConfig(**ck["config"])
+    model = make_model(cfg, dataset, feature_dim)
+    try:
+        model.load_state_dict(ck["model"])
+    except RuntimeError as e:
+        raise ValueError(
+            f"{path}: does not fit this dataset's vocabularies or features ({e}); "
+            "retrain with `eqa train vqa`"
+        ) from None
+    model.eval()
+    return model, ck
+
+
+def eval_vqa(data_dir, run_dir=None, split: str = "test", progress=None) -> dict[str, Any]:
+    """Metrics of the VQA and blind models of ``run_dir`` (the shipped ones when None)."""
+    run_dir = Path(run_dir) if run_dir is not None else SHIPPED
+    dataset = load_dataset(data_dir)
+    feats, ids, _ = features_for(data_dir, dataset, run_dir / "cnn.pt", progress)
+    table = question_table(dataset, ids)
+    sel = np.arange(len(ids)) if split == "all" else np.flatnonzero(table["splits"] == split)
+    if len(sel) == 0:
+        raise ValueError(f"split {split!r} has no questions")
+    truth = table["answers"][sel].numpy()
+    types = [table["types"][i] for i in sel]
+    out: dict[str, Any] = {"split": split, "checkpoints": str(run_dir)}
+    for name in ("vqa", "blind"):
+        model, ck = load_answerer(run_dir / f"{name}.pt", dataset, feats.shape[-1])
+        if ck["dataset"] != dataset["fingerprint"]:
+            out.setdefault("warnings", []).append(
+                f"{name}.pt was trained on dataset {ck['dataset']}, "
+                f"this is {dataset['fingerprint']}"
+            )
+        scores = predict(model, table["tokens"][sel], feats[sel])
+        r = report(ranks(scores, truth), types)
+        if name == "vqa":
+            out.update(r)
+        else:
+            out["blind"] = r
+    return out
+
+
+def mean_and_spread(values: list[float]) -> dict[str, float]:
+    """Mean and standard deviation over training seeds."""
+    v = np.asarray(values, dtype=float)
+    return {
+        "mean": float(v.mean()),
+        "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0,
+        "seeds": len(v),
+    }

@@ -1,0 +1,1 @@
+"""Models: the multitask CNN, the question encoder, VQA and the navigators."""

@@ -1,0 +1,96 @@
+"""The paper's CNN and its multitask encoder-decoder (segmentation, depth, RGB).
+
+Encoder: four blocks of [5x5 conv (no padding), BatchNorm, ReLU, 2x2 max-pool], channels
+3 -> 8 -> 16 -> 32 -> 32 (the EQA release); a 224 px frame gives 32 x 10 x 10 = 3200 features,
+a 128 px one 32 x 4 x 4 = 512. Decoder: a 1x1 conv to a wider map, then bilinear upsampling
+stages with skip connections from blocks 2 and 3 (as in habitat-lab's port), and three heads:
+semantic logits over the object categories, depth (m) and RGB in [0, 1]. The heads predict at
+``1 / OUTPUT_STRIDE`` of the input resolution (targets are downsampled to match): decoding at
+full resolution made pretraining 15x slower on a CPU for the same encoder.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+CHANNELS = (3, 8, 16, 32, 32)
+OUTPUT_STRIDE = 2
+
+
+def _block(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 5), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True), nn.MaxPool2d(2)
+    )
+
+
+class Encoder(nn.Module):
+    """The four conv blocks; ``forward`` returns the flattened features (B, C*H*W)."""
+
+    def __init__(self):
+        """Build the four blocks of CHANNELS."""
+        super().__init__()
+        self.blocks = nn.ModuleList(
+            _block(a, b) for a, b in zip(CHANNELS[:-1], CHANNELS[1:], strict=True)
+        )
+
+    def feature_maps(self, rgb: torch.Tensor) -> list[torch.Tensor]:
+        """Output of every block for ``rgb`` (B, 3, H, W) in [0, 1]."""
+        maps, x = [], rgb
+        for block in self.blocks:
+            x = block(x)
+            maps.append(x)
+        return maps
+
+    def forward(self, rgb: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) in [0, 1] -> (B, feature_dim)."""
+        return self.feature_maps(rgb)[-1].flatten(1)
+
+    @staticmethod
+    def feature_dim(image_size: int) -> int:
+        """Length of the feature vector for a square ``image_size`` input."""
+        s = image_size
+        for _ in CHANNELS[1:]:
+            s = (s - 4) // 2
+        if s < 1:
+            raise ValueError(f"image size {image_size} is too small for four 5x5 conv blocks")
+        return CHANNELS[-1] * s * s
+
+
+class MultitaskCNN(nn.Module):
+    """Encoder + decoder with segmentation, depth and RGB heads (pretraining only)."""
+
+    def __init__(self, n_classes: int, width: int = 32):
+        """Heads predict ``n_classes`` semantic classes, depth and RGB."""
+        super().__init__()
+        self.encoder = Encoder()
+        self.bottleneck = nn.Sequential(nn.Conv2d(CHANNELS[-1], width, 1), nn.ReLU(inplace=True))
+        self.skip3 = nn.Conv2d(CHANNELS[3], width, 1)
+        self.skip2 = nn.Conv2d(CHANNELS[2], width, 1)
+        self.refine = nn.Sequential(nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True))
+        self.seg = nn.Conv2d(width, n_classes, 1)
+        self.depth = nn.Conv2d(width, 1, 1)
+        self.rgb = nn.Conv2d(width, 3, 1)
+
+    def forward(self, rgb: torch.Tensor) -> dict[str, torch.Tensor]:
+        """(B, 3, H, W) -> seg logits (B, K, h, w), depth (B, h, w), rgb (B, 3, h, w).
+
+        (h, w) = (H, W) // OUTPUT_STRIDE.
+        """
+        h, w = rgb.shape[-2] // OUTPUT_STRIDE, rgb.shape[-1] // OUTPUT_STRIDE
+        _, m2, m3, m4 = self.encoder.feature_maps(rgb)
+        x = self.bottleneck(m4)
+        x = F.interpolate(x, size=m3.shape[-2:], mode="bilinear", align_corners=False) + self.skip3(
+            m3
+        )
+        x = F.interpolate(x, size=m2.shape[-2:], mode="bilinear", align_corners=False) + self.skip2(
+            m2
+        )
+        x = self.refine(x)
+        x = F.interpolate(x, size=(h, w), mode="bilinear", align_corners=False)
+        return {
+            "seg": self.seg(x),
+            "depth": self.depth(x).squeeze(1),
+            "rgb": torch.sigmoid(self.rgb(x)),
+        }

@@ -1,0 +1,239 @@
+"""``eqa train cnn``: multitask pretraining of the paper's CNN (segmentation, depth, RGB).
+
+Frames come from the frame cache of the train split (random free poses); the val split's cache
+measures segmentation mIoU, depth error and reconstruction error after every epoch. The run
+folder holds ``cnn_last.pt`` (resumable: model, optimiser, epoch, config) and ``cnn.pt`` (the
+final model with its config, metrics and the dataset's fingerprint).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from eqa.data.cache import build_frames
+from eqa.data.format import load_dataset
+from eqa.house.catalog import SEMANTIC_NAMES
+from eqa.models.cnn import OUTPUT_STRIDE, MultitaskCNN
+from eqa.progress import silent
+from eqa.train.common import Logger, load_checkpoint, save_checkpoint, seed_everything
+
+DEPTH_CLIP = 10.0  # m: depth targets beyond this (and the sky) are clipped
+
+
+@dataclass(frozen=True)
+class CNNConfig:
+    """Multitask CNN pretraining."""
+
+    preset: str
+    """Name of the preset in eqa/configs/train.toml."""
+    size: int
+    """Square image size in pixels (224 in the paper)."""
+    train_frames: int
+    """Frames rendered from train houses."""
+    val_frames: int
+    """Frames rendered from val houses for the metrics."""
+    epochs: int
+    """Passes over the train frames."""
+    batch: int
+    """Frames per optimisation step."""
+    lr: float
+    """Adam learning rate."""
+    seed: int = 0
+    """Seed of frame poses, initialisation and batch order."""
+    depth_weight: float = 10.0
+    """Weight of the depth loss (10 as in habitat-lab's port)."""
+    rgb_weight: float = 10.0
+    """Weight of the RGB reconstruction loss."""
+
+
+def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray):
+    """Input RGB (B, 3, S, S) and targets at the heads' resolution (S / OUTPUT_STRIDE)."""
+    k = OUTPUT_STRIDE
+    rgb = torch.from_numpy(np.ascontiguousarray(arrays["rgb"][idx]))
+    rgb = rgb.permute(0, 3, 1, 2).float() / 255
+    seg = torch.from_numpy(arrays["seg"][idx][:, k // 2 :: k, k // 2 :: k].astype(np.int64))
+    depth = torch.from_numpy(arrays["depth"][idx].astype(np.float32)).clamp(max=DEPTH_CLIP)
+    depth = F.avg_pool2d(depth[:, None], k)[:, 0]
+    return rgb, seg, depth
+
+
+def losses(model: MultitaskCNN, rgb, seg, depth, cfg: CNNConfig) -> dict[str, torch.Tensor]:
+    """The three pretraining losses and their weighted sum."""
+    out = model(rgb)
+    loss_seg = F.cross_entropy(out["seg"], seg)
+    loss_depth = F.smooth_l1_loss(out["depth"], depth)
+    loss_rgb = F.smooth_l1_loss(out["rgb"], F.avg_pool2d(rgb, OUTPUT_STRIDE))
+    total = loss_seg + cfg.depth_weight * loss_depth + cfg.rgb_weight * loss_rgb
+    return {"total": total, "seg": loss_seg, "depth": loss_depth, "rgb": loss_rgb}
+
+
+@torch.no_grad()
+def evaluate_cnn(
+    model: MultitaskCNN, arrays: dict[str, np.ndarray], batch: int = 64
+) -> dict[str, float]:
+    """Segmentation mIoU (classes present in truth or prediction), depth and RGB mean abs errors.
+
+    All at the heads' resolution; depth in metres over pixels nearer than DEPTH_CLIP, RGB in
+    [0, 1] units.
+    """
+    model.eval()
+    k = len(SEMANTIC_NAMES)
+    inter = np.zeros(k)
+    union = np.zeros(k)
+    depth_err = rgb_err = 0.0
+    n_px = n_depth = 0
+    for start in range(0, len(arrays["rgb"]), batch):
+        idx = np.arange(start, min(len(arrays["rgb"]), start + batch))
+        rgb, seg, depth = _batch(arrays, idx)
+        out = model(rgb)
+        pred = out["seg"].argmax(1)
+        for c in torch.unique(torch.cat([seg.unique(), pred.unique()])).tolist():
+            p, g = pred == c, seg == c
+            inter[c] += (p & g).sum().item()
+            union[c] += (p | g).sum().item()
+        valid = depth < DEPTH_CLIP
+        depth_err += (out["depth"] - depth).abs()[valid].sum().item()
+        n_depth += valid.sum().item()
+        small = F.avg_pool2d(rgb, OUTPUT_STRIDE)
+        rgb_err += (out["rgb"] - small).abs().sum().item()
+        n_px += small.numel()
+    present = union > 0
+    model.train()
+    return {
+        "seg_miou": float((inter[present] / union[present]).mean()),
+        "depth_abs_error_m": depth_err / max(n_depth, 1),
+        "rgb_abs_error": rgb_err / max(n_px, 1),
+    }
+
+
+def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any]:
+    """Pretrain (or resume) the multitask CNN; returns the final val metrics."""
+    data_dir, run_dir = Path(data_dir), Path(run_dir)
+    dataset = load_dataset(data_dir)
+    cache = data_dir / "cache"
+    bar = progress or silent
+    with bar("render train frames", cfg.train_frames) as adv:
+        train = build_frames(
+            data_dir,
+            dataset,
+            "train",
+            cfg.train_frames,
+            cfg.size,
+            cfg.seed,
+            cache / f"frames_train_{cfg.size}_{cfg.train_frames}_{cfg.seed}",
+            adv,
+        )
+    with bar("render val frames", cfg.val_frames) as adv:
+        val = build_frames(
+            data_dir,
+            dataset,
+            "val",
+            cfg.val_frames,
+            cfg.size,
+            cfg.seed + 1,
+            cache / f"frames_val_{cfg.size}_{cfg.val_frames}_{cfg.seed}",
+            adv,
+        )
+    gen = seed_everything(cfg.seed)
+    model = MultitaskCNN(len(SEMANTIC_NAMES))
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    last = run_dir / "cnn_last.pt"
+    epoch0 = 0
+    if last.exists():
+        ck = load_checkpoint(last)
+        if ck["config"] == cfg.__dict__ and ck["dataset"] == dataset["fingerprint"]:
+            model.load_state_dict(ck["model"])
+            opt.load_state_dict(ck["optimizer"])
+            gen.set_state(ck["generator"])
+            epoch0 = ck["epoch"]
+    log = Logger(run_dir / "tb_cnn")
+    steps_per_epoch = int(np.ceil(cfg.train_frames / cfg.batch))
+    t0 = time.perf_counter()
+    metrics: dict[str, float] = {}
+    with bar("pretrain cnn", (cfg.epochs - epoch0) * steps_per_epoch) as adv:
+        for epoch in range(epoch0, cfg.epochs):
+            order = torch.randperm(cfg.train_frames, generator=gen).numpy()
+            for s in range(steps_per_epoch):
+                idx = np.sort(order[s * cfg.batch : (s + 1) * cfg.batch])
+                loss = losses(model, *_batch(train, idx), cfg)
+                opt.zero_grad()
+                loss["total"].backward()
+                opt.step()
+                step = epoch * steps_per_epoch + s
+                if s % 20 == 0:
+                    for k, v in loss.items():
+                        log.scalar(f"losses/{k}", v.item(), step)
+                adv(1)
+            metrics = evaluate_cnn(model, val)
+            for k, v in metrics.items():
+                log.scalar(f"val/{k}", v, (epoch + 1) * steps_per_epoch)
+            save_checkpoint(
+                last,
+                model=model.state_dict(),
+                optimizer=opt.state_dict(),
+                generator=gen.get_state(),
+                epoch=epoch + 1,
+                config=cfg,
+                dataset=dataset["fingerprint"],
+            )
+    if not metrics:
+        metrics = evaluate_cnn(model, val)
+    metrics["train_seconds"] = round(time.perf_counter() - t0, 1)
+    metrics["frames_per_second"] = round(
+        (cfg.epochs - epoch0) * cfg.train_frames / max(metrics["train_seconds"], 1e-9), 1
+    )
+    save_checkpoint(
+        run_dir / "cnn.pt",
+        model=model.state_dict(),
+        config=cfg,
+        dataset=dataset["fingerprint"],
+        metrics=metrics,
+    )
+    save_predictions(model, val, run_dir / "cnn_predictions.png")
+    log.close()
+    return metrics
+
+
+@torch.no_grad()
+def save_predictions(model: MultitaskCNN, arrays: dict[str, np.ndarray], out, n: int = 4) -> None:
+    """A picture of val frames: RGB, segmentation, depth and reconstruction, truth vs prediction."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from eqa.sim.views import id_colors
+
+    model.eval()
+    idx = np.linspace(0, len(arrays["rgb"]) - 1, n).astype(int)
+    rgb, seg, depth = _batch(arrays, idx)
+    out_ = model(rgb)
+    cols = ["RGB", "segmentation", "predicted", "depth", "predicted", "reconstruction"]
+    fig, axes = plt.subplots(n, len(cols), figsize=(2.2 * len(cols), 2.2 * n), squeeze=False)
+    for r in range(n):
+        imgs = [
+            F.avg_pool2d(rgb[r : r + 1], OUTPUT_STRIDE)[0].permute(1, 2, 0).numpy(),
+            id_colors(seg[r].numpy()),
+            id_colors(out_["seg"][r].argmax(0).numpy()),
+            depth[r].numpy(),
+            out_["depth"][r].clamp(0, DEPTH_CLIP).numpy(),
+            out_["rgb"][r].permute(1, 2, 0).numpy(),
+        ]
+        for c, img in enumerate(imgs):
+            ax = axes[r, c]
+            ax.imshow(img, vmin=0, vmax=DEPTH_CLIP) if img.ndim == 2 else ax.imshow(img)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(cols[c], fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    model.train()
