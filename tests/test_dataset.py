@@ -23,13 +23,6 @@ from eqa.sim.render import Renderer
 runner = CliRunner()
 
 
-@pytest.fixture(scope="session")
-def tiny(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tiny")
-    build_dataset(load_config("tiny", seed=0), out, workers=2)
-    return out
-
-
 def test_build_is_deterministic_and_resumable(tiny, tmp_path):
     again = tmp_path / "again"
     build_dataset(load_config("tiny", seed=0), again, workers=1)

@@ -68,3 +68,47 @@ def demo(
         f"maps: {out}/*_map.png   meshes: {out}/*.glb   egocentric view: {out}/view.png   "
         f"walk: {out}/walk.gif, {out}/walk_map.png   houses: {folder}/"
     )
+    _answer_questions(out, seed + 1)
+
+
+def _answer_questions(out: Path, seed: int) -> None:
+    """Build a tiny dataset on unseen houses and answer it with the shipped checkpoints."""
+    from rich.table import Table
+
+    from eqa.data.build import build_dataset
+    from eqa.data.config import load_config
+    from eqa.data.format import load_dataset
+    from eqa.evaluate.vqa import SHIPPED, load_answerer
+    from eqa.train.vqa import features_for, predict, question_table
+
+    if not (SHIPPED / "vqa.pt").exists():
+        console.print(f"no shipped checkpoints in {SHIPPED}: skipping question answering")
+        return
+    data = out / "data"
+    console.print(f"a tiny EQA dataset on houses of seed {seed} (never seen in training)")
+    build_dataset(load_config("tiny", seed=seed), data, workers=2, progress=progress_bar)
+    d = load_dataset(data)
+    feats, ids, _ = features_for(data, d, SHIPPED / "cnn.pt", progress_bar)
+    t = question_table(d, ids)
+    answers = {v: k for k, v in d["vocab"]["answers"].items()}
+    scores = {}
+    for name in ("vqa", "blind"):
+        model, _ = load_answerer(SHIPPED / f"{name}.pt", d, feats.shape[-1])
+        scores[name] = predict(model, t["tokens"], feats)
+    truth = t["answers"].numpy()
+    table = Table(title="questions on unseen houses, answered from the last 5 expert frames")
+    for col in ("question", "answer", "VQA says", "blind says"):
+        table.add_column(col)
+    for i in range(min(8, len(ids))):
+        table.add_row(
+            t["questions"][i],
+            answers[int(truth[i])],
+            answers[int(scores["vqa"][i].argmax())],
+            answers[int(scores["blind"][i].argmax())],
+        )
+    console.print(table)
+    acc = {k: float((v.argmax(1) == truth).mean()) for k, v in scores.items()}
+    console.print(
+        f"{len(ids)} questions: VQA {100 * acc['vqa']:.0f}% correct, question-only (blind) "
+        f"{100 * acc['blind']:.0f}%; answer a dataset with `eqa eval vqa --data {data}`"
+    )

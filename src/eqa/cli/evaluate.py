@@ -35,7 +35,7 @@ def vqa(
         results = [eval_vqa(data, r, split, progress=progress_bar) for r in runs]
     except (ValueError, FileNotFoundError, DatasetFormatError) as e:
         raise fail(str(e)) from None
-    out = results[0]
+    out = dict(results[0])
     if len(results) > 1:
         out["runs"] = results
         out["seeds"] = {

@@ -22,7 +22,7 @@ from eqa.data.format import load_dataset
 from eqa.house.catalog import SEMANTIC_NAMES
 from eqa.models.cnn import OUTPUT_STRIDE, MultitaskCNN
 from eqa.progress import silent
-from eqa.train.common import Logger, load_checkpoint, save_checkpoint, seed_everything
+from eqa.train.common import Logger, load_checkpoint, same_run, save_checkpoint, seed_everything
 
 DEPTH_CLIP = 10.0  # m: depth targets beyond this (and the sky) are clipped
 
@@ -148,7 +148,7 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     epoch0 = 0
     if last.exists():
         ck = load_checkpoint(last)
-        if ck["config"] == cfg.__dict__ and ck["dataset"] == dataset["fingerprint"]:
+        if same_run(ck["config"], cfg) and ck["dataset"] == dataset["fingerprint"]:
             model.load_state_dict(ck["model"])
             opt.load_state_dict(ck["optimizer"])
             gen.set_state(ck["generator"])

@@ -36,6 +36,17 @@ def make_config(cls, preset: str, stage: str, **overrides):
     return cls(**values)
 
 
+def same_run(saved: dict, cfg) -> bool:
+    """True when a saved config describes the same run as ``cfg`` but for its length.
+
+    A run asked for more epochs than it had resumes from where it stopped.
+    """
+    now = asdict(cfg)
+    return {k: v for k, v in saved.items() if k != "epochs"} == {
+        k: v for k, v in now.items() if k != "epochs"
+    }
+
+
 def save_checkpoint(path: str | os.PathLike, **payload: Any) -> None:
     """Write a checkpoint atomically (configs are stored as plain dicts)."""
     path = Path(path)

@@ -8,6 +8,7 @@ and ``vqa.pt`` / ``blind.pt`` (final: weights, config, dataset fingerprint, enco
 
 from __future__ import annotations
 
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,7 @@ from eqa.sim.env import QUESTION_LENGTH
 from eqa.train.common import (
     Logger,
     load_checkpoint,
+    same_run,
     save_checkpoint,
     seed_everything,
     state_fingerprint,
@@ -120,7 +122,11 @@ def train_vqa(cfg: VQAConfig, data_dir, cnn_ckpt, run_dir, progress=None) -> dic
     """Train (or resume) a VQA or blind model; returns val metrics of the kept epoch."""
     data_dir, run_dir = Path(data_dir), Path(run_dir)
     dataset = load_dataset(data_dir)
-    feats, ids, enc_key = features_for(data_dir, dataset, cnn_ckpt, progress)
+    # The run folder keeps the encoder its answerers were trained on (evaluation reads it).
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if Path(cnn_ckpt).resolve() != (run_dir / "cnn.pt").resolve():
+        shutil.copyfile(cnn_ckpt, run_dir / "cnn.pt")
+    feats, ids, enc_key = features_for(data_dir, dataset, run_dir / "cnn.pt", progress)
     table = question_table(dataset, ids)
     train_idx = np.flatnonzero(table["splits"] == "train")
     val_idx = np.flatnonzero(table["splits"] == "val")
@@ -135,7 +141,7 @@ def train_vqa(cfg: VQAConfig, data_dir, cnn_ckpt, run_dir, progress=None) -> dic
     if last.exists():
         ck = load_checkpoint(last)
         if (
-            ck["config"] == cfg.__dict__
+            same_run(ck["config"], cfg)
             and ck["dataset"] == dataset["fingerprint"]
             and ck["encoder"] == enc_key
         ):

@@ -1,0 +1,70 @@
+"""Smoke runs of the real training and evaluation entry points with tiny budgets."""
+
+import json
+
+from typer.testing import CliRunner
+
+from eqa.cli.main import app
+from eqa.train.common import load_checkpoint
+
+runner = CliRunner()
+
+
+def test_train_cnn_vqa_blind_and_evaluate(tiny, tmp_path):
+    run = tmp_path / "run"
+    r = runner.invoke(
+        app, ["train", "cnn", "--data", str(tiny), "--run", str(run), "--preset", "tiny", "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    assert 0.0 <= m["seg_miou"] <= 1.0 and m["depth_abs_error_m"] >= 0
+    ck = load_checkpoint(run / "cnn.pt")
+    assert ck["config"]["preset"] == "tiny" and len(ck["dataset"]) == 16
+    assert (run / "cnn_predictions.png").exists() and (run / "tb_cnn" / "log.txt").exists()
+    for model in ("vqa", "blind"):
+        r = runner.invoke(
+            app,
+            [
+                "train",
+                "vqa",
+                "--data",
+                str(tiny),
+                "--run",
+                str(run),
+                "--preset",
+                "tiny",
+                "--model",
+                model,
+            ],
+        )
+        assert r.exit_code == 0, r.output
+    r = runner.invoke(
+        app, ["eval", "vqa", "--data", str(tiny), "--ckpt", str(run), "--split", "test", "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert {"accuracy", "mean_rank", "mrr", "by_type", "blind", "questions"} <= set(out)
+    assert {"accuracy", "mean_rank"} <= set(out["blind"])
+    assert out["questions"] > 0 and 1.0 <= out["mean_rank"]
+    lo, hi = out["accuracy_ci95"]
+    assert lo <= out["accuracy"] <= hi
+
+
+def test_training_resumes_from_the_last_epoch(tiny, tmp_path):
+    run = tmp_path / "run"
+    args = ["train", "cnn", "--data", str(tiny), "--run", str(run), "--preset", "tiny"]
+    assert runner.invoke(app, [*args, "--epochs", "1"]).exit_code == 0
+    assert load_checkpoint(run / "cnn_last.pt")["epoch"] == 1
+    # A longer run with the same config up to epochs resumes: the epoch counter continues.
+    r = runner.invoke(app, [*args, "--epochs", "2"])
+    assert r.exit_code == 0, r.output
+    assert load_checkpoint(run / "cnn_last.pt")["epoch"] == 2
+
+
+def test_bad_inputs_are_clear_errors(tiny, tmp_path):
+    r = runner.invoke(
+        app, ["train", "cnn", "--data", str(tiny), "--run", str(tmp_path), "--preset", "huge"]
+    )
+    assert r.exit_code == 2 and "no cnn preset 'huge'" in r.output
+    r = runner.invoke(app, ["train", "vqa", "--data", str(tiny), "--run", str(tmp_path / "none")])
+    assert r.exit_code == 2 and "eqa train" in r.output
