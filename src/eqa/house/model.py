@@ -28,6 +28,15 @@ FORMAT_VERSION = 1
 Rect = tuple[float, float, float, float]  # (x0, y0, x1, y1)
 
 
+def footprint_of(center: tuple[float, float], size: tuple, yaw_deg: int) -> Rect:
+    """World (x0, y0, x1, y1) of a box of ``size`` (w, d, ...) turned by a multiple of 90 deg."""
+    w, d = size[0], size[1]
+    if yaw_deg % 180 == 90:
+        w, d = d, w
+    cx, cy = center
+    return (cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2)
+
+
 class HouseFormatError(ValueError):
     """A house file is malformed, of another version, or inconsistent."""
 
@@ -100,11 +109,7 @@ class HouseObject:
     @property
     def footprint(self) -> Rect:
         """World-frame (x0, y0, x1, y1) of the object's footprint."""
-        w, d, _ = self.size
-        if self.yaw_deg % 180 == 90:
-            w, d = d, w
-        cx, cy, _ = self.position
-        return (cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2)
+        return footprint_of(self.position[:2], self.size, self.yaw_deg)
 
     @property
     def z_range(self) -> tuple[float, float]:

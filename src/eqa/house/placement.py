@@ -14,7 +14,7 @@ import numpy as np
 from scipy import ndimage
 
 from eqa.house.catalog import ANCHORS, CATEGORIES, CATEGORY, OBJECTS_PER_ROOM, Category
-from eqa.house.model import Rect
+from eqa.house.model import Rect, footprint_of
 from eqa.params import AGENT, WORLD
 
 TRIES_PER_OBJECT = 25
@@ -42,11 +42,7 @@ class Placed:
     @property
     def footprint(self) -> Rect:
         """World (x0, y0, x1, y1) of the footprint."""
-        w, d, _ = self.size
-        if self.yaw % 180 == 90:
-            w, d = d, w
-        cx, cy = self.center
-        return (cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2)
+        return footprint_of(self.center, self.size, self.yaw)
 
     @property
     def top(self) -> float:
