@@ -1,0 +1,169 @@
+"""Frame and feature caches on disk (numpy memmaps), built once, resumable, small in memory.
+
+The original release needed 100+ GB of RAM for its image cache. Here frames are rendered in
+chunks straight into memory-mapped ``.npy`` files; a ``meta.json`` beside them records how many
+rows are done and what they were built from, so an interrupted build continues at the next
+chunk and a cache built from something else is rebuilt, never reused.
+
+- Pretraining frames: random free positions in a split's houses, each facing the first of
+  eight directions (from a random one) whose view is open -> ``rgb`` (N, S, S, 3) uint8,
+  ``seg`` (N, S, S) uint8 (semantic category), ``depth`` (N, S, S) float16 metres.
+- VQA features: for every question, the frozen encoder's features of the last 5 frames of its
+  expert path -> ``features`` (Q, 5, D) float32, rows in the order of ``meta.json``'s ``ids``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from eqa.data.format import house_path
+from eqa.house.grid import OccupancyGrid
+from eqa.house.mesh import house_mesh
+from eqa.house.model import atomic_write_text, load_house
+from eqa.sim.agent import N_HEADINGS
+from eqa.sim.render import Renderer
+
+CHUNK = 256
+N_FRAMES = 5
+MIN_VIEW_DEPTH = 1.5  # m: pretraining frames look across a room, not into a wall
+
+
+def _open(path: Path, shape: tuple, dtype, fresh: bool) -> np.memmap:
+    if fresh or not path.exists():
+        return np.lib.format.open_memmap(path, mode="w+", dtype=dtype, shape=shape)
+    return np.lib.format.open_memmap(path, mode="r+")
+
+
+def _meta(folder: Path, key: dict) -> tuple[dict, bool]:
+    """Existing meta if it matches ``key`` (then resume), else a fresh one."""
+    try:
+        meta = json.loads((folder / "meta.json").read_text())
+        if meta.get("key") == key:
+            return meta, False
+    except (OSError, json.JSONDecodeError):
+        pass
+    return {"key": key, "done": 0}, True
+
+
+def frame_poses(folder, dataset: dict, split: str, n: int, seed: int) -> list[tuple[str, float, float, int]]:
+    """``n`` random free (house, x, y, heading) in the split's houses, evenly spread."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
+    houses = dataset["splits"][split]
+    per = [n // len(houses) + (1 if i < n % len(houses) else 0) for i in range(len(houses))]
+    poses = []
+    for hid, k in zip(houses, per, strict=True):
+        if k == 0:
+            continue
+        grid = OccupancyGrid(load_house(house_path(folder, dataset, hid)))
+        cells = np.argwhere(grid.free)
+        for i, j in cells[rng.integers(len(cells), size=k)]:
+            x, y = grid.cell_to_world(int(i), int(j))
+            poses.append((hid, x, y, int(rng.integers(N_HEADINGS))))
+    return poses
+
+
+def build_frames(
+    data_dir, dataset: dict, split: str, n: int, size: int, seed: int, out,
+    progress: Callable[[int], None] | None = None,
+) -> dict[str, np.ndarray]:
+    """Render (or resume) the pretraining frames of ``split``; returns the memmaps."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    key = {
+        "split": split, "n": n, "size": size, "seed": seed, "dataset": dataset["fingerprint"],
+        "min_view_depth": MIN_VIEW_DEPTH,
+    }
+    meta, fresh = _meta(out, key)
+    arrays = {
+        "rgb": _open(out / "rgb.npy", (n, size, size, 3), np.uint8, fresh),
+        "seg": _open(out / "seg.npy", (n, size, size), np.uint8, fresh),
+        "depth": _open(out / "depth.npy", (n, size, size), np.float16, fresh),
+    }
+    if meta["done"] < n:
+        poses = frame_poses(data_dir, dataset, split, n, seed)
+        with Renderer(size) as r:
+            current = None
+            for start in range(meta["done"], n, CHUNK):
+                for k in range(start, min(n, start + CHUNK)):
+                    hid, x, y, heading = poses[k]
+                    if hid != current:
+                        r.load(house_mesh(load_house(house_path(data_dir, dataset, hid))))
+                        current = hid
+                    # Random poses often stare at a wall from a few cm; turn until the view
+                    # opens up (median depth >= MIN_VIEW_DEPTH), trying eight directions.
+                    for turn in range(8):
+                        h = (heading + turn * N_HEADINGS // 8) % N_HEADINGS
+                        f = r.render(x, y, h * 2 * math.pi / N_HEADINGS)
+                        if np.median(f.depth) >= MIN_VIEW_DEPTH:
+                            break
+                    arrays["rgb"][k] = f.rgb
+                    arrays["seg"][k] = f.category
+                    arrays["depth"][k] = f.depth
+                for a in arrays.values():
+                    a.flush()
+                meta["done"] = min(n, start + CHUNK)
+                atomic_write_text(out / "meta.json", json.dumps(meta))
+                if progress:
+                    progress(meta["done"] - start)
+    return arrays
+
+
+def question_frames(poses: list, n: int = N_FRAMES) -> list:
+    """The poses of the last ``n`` frames of an expert path: where its last n actions were chosen.
+
+    ``poses`` has one more entry than the actions (the pose after the final stop, equal to the
+    one before it), so the frames are ``poses[-n-1:-1]``.
+    """
+    return poses[-n - 1 : -1]
+
+
+def build_features(
+    data_dir, dataset: dict, encoder, size: int, out, encoder_key: str,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[np.ndarray, list[str]]:
+    """Features of the last 5 expert frames of every question (resumable); (Q, 5, D), ids."""
+    import torch
+
+    from eqa.models.cnn import Encoder
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ids, jobs = [], []
+    for hid in sorted(dataset["questions"]):
+        for q in dataset["questions"][hid]:
+            ids.append(q["id"])
+            jobs.append((hid, question_frames(q["expert"]["poses"])))
+    key = {"dataset": dataset["fingerprint"], "encoder": encoder_key, "size": size, "n": len(ids)}
+    meta, fresh = _meta(out, key)
+    dim = Encoder.feature_dim(size)
+    feats = _open(out / "features.npy", (len(ids), N_FRAMES, dim), np.float32, fresh)
+    if meta["done"] < len(ids):
+        encoder.eval()
+        with Renderer(size) as r, torch.no_grad():
+            current = None
+            for start in range(meta["done"], len(ids), CHUNK):
+                stop = min(len(ids), start + CHUNK)
+                imgs = np.empty((stop - start, N_FRAMES, size, size, 3), np.uint8)
+                for k in range(start, stop):
+                    hid, poses = jobs[k]
+                    if hid != current:
+                        r.load(house_mesh(load_house(house_path(data_dir, dataset, hid))))
+                        current = hid
+                    for t, (x, y, heading) in enumerate(poses):
+                        imgs[k - start, t] = r.render(
+                            x, y, heading * 2 * math.pi / N_HEADINGS, depth=False, semantic=False
+                        ).rgb
+                x = torch.from_numpy(imgs.reshape(-1, size, size, 3)).permute(0, 3, 1, 2)
+                f = encoder(x.float() / 255.0).reshape(stop - start, N_FRAMES, dim)
+                feats[start:stop] = f.numpy()
+                feats.flush()
+                meta["done"] = stop
+                atomic_write_text(out / "meta.json", json.dumps({**meta, "ids": ids}))
+                if progress:
+                    progress(stop - start)
+    return feats, ids
