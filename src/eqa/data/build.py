@@ -8,8 +8,6 @@ processes (one renderer per worker).
 
 from __future__ import annotations
 
-from eqa.progress import silent
-
 import json
 import multiprocessing
 import os
@@ -24,6 +22,7 @@ from eqa.data.config import DatasetConfig
 from eqa.data.format import assemble, save_dataset
 from eqa.house.generate import house_filename, write_houses
 from eqa.house.model import atomic_write_text, load_house
+from eqa.progress import silent
 from eqa.questions.engine import Question, entropy_filter, house_questions
 
 
@@ -103,7 +102,6 @@ def build_dataset(
     dataset = assemble(cfg, [load_house(p) for p in paths], selected, experts, dict(removed))
     save_dataset(dataset, out / "dataset.json")
     return dataset["summary"]
-
 
 
 def _sample_per_house(questions: list[Question], cfg: DatasetConfig) -> dict[str, list[Question]]:

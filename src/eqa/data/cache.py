@@ -50,7 +50,9 @@ def _meta(folder: Path, key: dict) -> tuple[dict, bool]:
     return {"key": key, "done": 0}, True
 
 
-def frame_poses(folder, dataset: dict, split: str, n: int, seed: int) -> list[tuple[str, float, float, int]]:
+def frame_poses(
+    folder, dataset: dict, split: str, n: int, seed: int
+) -> list[tuple[str, float, float, int]]:
     """``n`` random free (house, x, y, heading) in the split's houses, evenly spread."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
     houses = dataset["splits"][split]
@@ -68,14 +70,24 @@ def frame_poses(folder, dataset: dict, split: str, n: int, seed: int) -> list[tu
 
 
 def build_frames(
-    data_dir, dataset: dict, split: str, n: int, size: int, seed: int, out,
+    data_dir,
+    dataset: dict,
+    split: str,
+    n: int,
+    size: int,
+    seed: int,
+    out,
     progress: Callable[[int], None] | None = None,
 ) -> dict[str, np.ndarray]:
     """Render (or resume) the pretraining frames of ``split``; returns the memmaps."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     key = {
-        "split": split, "n": n, "size": size, "seed": seed, "dataset": dataset["fingerprint"],
+        "split": split,
+        "n": n,
+        "size": size,
+        "seed": seed,
+        "dataset": dataset["fingerprint"],
         "min_view_depth": MIN_VIEW_DEPTH,
     }
     meta, fresh = _meta(out, key)
@@ -123,7 +135,12 @@ def question_frames(poses: list, n: int = N_FRAMES) -> list:
 
 
 def build_features(
-    data_dir, dataset: dict, encoder, size: int, out, encoder_key: str,
+    data_dir,
+    dataset: dict,
+    encoder,
+    size: int,
+    out,
+    encoder_key: str,
     progress: Callable[[int], None] | None = None,
 ) -> tuple[np.ndarray, list[str]]:
     """Features of the last 5 expert frames of every question (resumable); (Q, 5, D), ids."""

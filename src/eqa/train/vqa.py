@@ -20,6 +20,7 @@ import torch.nn.functional as F
 
 from eqa.data.cache import build_features
 from eqa.data.format import load_dataset
+from eqa.evaluate.answers import answer_metrics, ranks
 from eqa.models.cnn import Encoder
 from eqa.models.vqa import BlindModel, VQAModel
 from eqa.progress import silent
@@ -53,6 +54,8 @@ class VQAConfig:
     """Seed of initialisation and batch order."""
     model: str = "vqa"
     """"vqa" (question + last 5 frames) or "blind" (question only)."""
+    select: str = "accuracy"
+    """Keep the epoch with the best val "accuracy" or "mrr" (mean reciprocal rank)."""
 
 
 def load_encoder(cnn_ckpt) -> tuple[Encoder, dict]:
@@ -168,10 +171,11 @@ def train_vqa(cfg: VQAConfig, data_dir, cnn_ckpt, run_dir, progress=None) -> dic
                     log.scalar("losses/answer", loss.item(), epoch * steps + s)
                 adv(1)
             scores = predict(model, tokens[val_idx], feats[val_idx])
-            acc = float((scores.argmax(1) == answers[val_idx].numpy()).mean())
-            log.scalar("val/accuracy", acc, (epoch + 1) * steps)
-            if acc > best_acc:
-                best_acc = acc
+            val = answer_metrics(ranks(scores, answers[val_idx].numpy()))
+            for k, v in val.items():
+                log.scalar(f"val/{k}", v, (epoch + 1) * steps)
+            if val[cfg.select] > best_acc:
+                best_acc = val[cfg.select]
                 best_state = {k: v.clone() for k, v in model.state_dict().items()}
             save_checkpoint(
                 last,
@@ -186,7 +190,7 @@ def train_vqa(cfg: VQAConfig, data_dir, cnn_ckpt, run_dir, progress=None) -> dic
                 best_state=best_state,
             )
     model.load_state_dict(best_state)
-    metrics = {"val_accuracy": best_acc, "train_seconds": round(time.perf_counter() - t0, 1)}
+    metrics = {f"val_{cfg.select}": best_acc, "train_seconds": round(time.perf_counter() - t0, 1)}
     save_checkpoint(
         run_dir / f"{name}.pt",
         model=model.state_dict(),
