@@ -151,6 +151,7 @@ def test_templates_match_the_operator_catalogue():
             assert len(node.get("inputs", ())) == ARITY[node["op"]], (tpl["text"], node)
             assert all(i < k for i in node.get("inputs", ()))
         assert 0 <= tpl["target"] < len(tpl["program"])
+        assert tpl["target_kind"] in ("object", "room")
 
 
 def test_entropy_filter_on_a_crafted_distribution():

@@ -206,6 +206,23 @@ def _why_missing(scene: Scene, category: str) -> str | None:
     return "too small"
 
 
+def _target(scene: Scene, template: dict, values: list) -> tuple[int | None, int | None]:
+    """(room, object) a question is about: the value of its template's ``target`` node.
+
+    Object templates name an object (its room follows); room templates a room, or for
+    room_count the list of counted rooms (the largest is the target; the house's largest
+    room when there are none).
+    """
+    house = scene.house
+    target = values[template["target"]]
+    if template["target_kind"] == "object":
+        return house.objects[target].room, int(target)
+    if isinstance(target, list):
+        pool = target or scene.rooms
+        return max(pool, key=lambda r: house.rooms[r].area, default=None), None
+    return int(target), None
+
+
 def house_questions(
     house: House, types: tuple[str, ...], seed: int = 0
 ) -> tuple[list[Question], Counter]:
@@ -237,23 +254,7 @@ def house_questions(
                     continue  # nothing to ask about
                 removed[e.reason] += 1
                 continue
-            if template["type"] == "preposition" and values[-2] is None:
-                continue
-            target = values[template["target"]]
-            is_room = program[template["target"]]["op"] in ("unique", "filter_room_type") and (
-                template["type"] in ("existence", "logical", "count", "room_count")
-            )
-            if isinstance(target, list):  # room_count: the counted rooms
-                if not target:
-                    target_room = max(scene.rooms, key=lambda r: house.rooms[r].area, default=None)
-                else:
-                    target_room = max(target, key=lambda r: house.rooms[r].area)
-                target_obj = None
-            elif is_room:
-                target_room, target_obj = int(target), None
-            else:
-                target_obj = int(target)
-                target_room = house.objects[target_obj].room
+            target_room, target_obj = _target(scene, template, values)
             seen.add(text)
             out.append(
                 Question(
