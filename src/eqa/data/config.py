@@ -10,6 +10,8 @@ from importlib import resources
 
 from eqa.questions.engine import PRESET_TYPES
 
+BUILD_VERSION = 2  # bump when the build's code changes what it writes (2: preposition views)
+
 
 @dataclass(frozen=True)
 class DatasetConfig:
@@ -42,8 +44,8 @@ class DatasetConfig:
         return PRESET_TYPES[self.types]
 
     def fingerprint(self) -> str:
-        """Short hash of the config: caches from another config are not reused."""
-        text = json.dumps(asdict(self), sort_keys=True)
+        """Short hash of the config and build version: other caches are not reused."""
+        text = json.dumps({**asdict(self), "build": BUILD_VERSION}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

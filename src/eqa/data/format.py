@@ -72,6 +72,7 @@ def assemble(cfg, houses: list[House], selected, experts, removed: dict[str, int
             d["bbox"] = _bbox(by_id[hid], q)
             d["target"] = {"object": q.target_object, "room": q.target_room, **r["target"]}
             d["expert"] = r["expert"]
+            d["target"]["also"] = d.pop("view_also")
             for k in ("target_object", "target_room"):
                 d.pop(k)
             out.append(d)

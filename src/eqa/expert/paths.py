@@ -40,15 +40,16 @@ def house_experts(house: House, questions: list, cfg, renderer: Renderer) -> dic
         rng = np.random.default_rng(
             np.random.SeedSequence([cfg.seed, house.index, int(q.id.rsplit("/", 1)[1])])
         )
-        key = (
-            ("object", q.target_object) if q.target_object is not None else ("room", q.target_room)
-        )
+        if q.target_object is not None:
+            key = ("object", q.target_object, q.view_also)
+        else:
+            key = ("room", q.target_room, None)
         if key not in views:
             view_rng = np.random.default_rng(
                 np.random.SeedSequence([cfg.seed, house.index, *map(ord, key[0]), key[1]])
             )
             if key[0] == "object":
-                views[key] = object_viewpoint(renderer, grid, house, key[1], view_rng)
+                views[key] = object_viewpoint(renderer, grid, house, key[1], view_rng, key[2])
             else:
                 views[key] = room_viewpoint(renderer, grid, house, key[1], view_rng)
         view = views[key]
@@ -56,7 +57,13 @@ def house_experts(house: House, questions: list, cfg, renderer: Renderer) -> dic
             results[q.id] = {"dropped": "target not visible"}
             continue
         if key not in trees:
-            trees[key] = backward_search(collider, view.pose)
+            try:
+                trees[key] = backward_search(collider, view.pose)
+            except PlanningError:  # a viewpoint on the knife edge of the collision raster
+                trees[key] = None
+        if trees[key] is None:
+            results[q.id] = {"dropped": "target not free"}
+            continue
         try:
             results[q.id] = _path(grid, collider, trees[key], view, rng, cfg)
         except PlanningError:

@@ -2,9 +2,10 @@
 
 Object questions: among free cells of the object's room within ``MARGIN`` of its footprint, the
 pose whose semantic render shows the largest share of the object ("best view", as in the EQA
-release). Room questions: among free cells of the room, the pose that shows the most pixels of
-the room's objects. Candidates are a deterministic sample of cells, headings those pointing near
-the object (or every fourth heading for rooms), rendered at a small size for speed.
+release); for a preposition question the view also favours the related object (the answer).
+Room questions: among free cells of the room, the pose that shows the most pixels of the room's
+objects. Candidates are a deterministic sample of cells, headings those pointing near the object
+(or every fourth heading for rooms), rendered at a small size for speed.
 """
 
 from __future__ import annotations
@@ -40,13 +41,27 @@ def _sample(cells: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def object_viewpoint(
-    renderer: Renderer, grid: OccupancyGrid, house: House, object_id: int, rng: np.random.Generator
+    renderer: Renderer,
+    grid: OccupancyGrid,
+    house: House,
+    object_id: int,
+    rng: np.random.Generator,
+    also: int | None = None,
 ) -> Viewpoint | None:
-    """Best view of an object, or None when no candidate pose sees it."""
+    """Best view of an object, or None when no candidate pose sees it.
+
+    With ``also`` (the answer of "what is on the X?"), the view must show the object and is
+    chosen to show the other one too: the score is the object's share plus twice the other's,
+    so that a small thing on a large support is not left at the edge of the frame.
+    """
     cells = _sample(np.argwhere(object_region(grid, house, object_id, MARGIN)), rng)
     o = house.objects[object_id]
     cx, cy = o.position[0], o.position[1]
+    if also is not None:
+        a = house.objects[also]
+        cx, cy = 0.5 * (cx + a.position[0]), 0.5 * (cy + a.position[1])
     best: Viewpoint | None = None
+    best_score = -1.0
     for i, j in cells:
         x, y = grid.cell_to_world(int(i), int(j))
         k0 = heading_from_yaw(math.atan2(cy - y, cx - x))
@@ -54,9 +69,12 @@ def object_viewpoint(
             k = (k0 + dk) % N_HEADINGS
             f = renderer.render(x, y, k * 2 * math.pi / N_HEADINGS, depth=False)
             share = float((f.instance == object_id + 1).mean())
-            if best is None or share > best.share:
-                best = Viewpoint(Pose(x, y, k), share)
-    return best if best is not None and best.share > 0 else None
+            score = share
+            if also is not None:
+                score += 2.0 * float((f.instance == also + 1).mean())
+            if share > 0 and score > best_score:
+                best, best_score = Viewpoint(Pose(x, y, k), share), score
+    return best
 
 
 def room_viewpoint(

@@ -52,6 +52,8 @@ class Question:
     program: list[dict]
     target_object: int | None
     target_room: int | None
+    view_also: int | None = None
+    """A second object the target view should show (the answer of a preposition question)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
@@ -255,6 +257,7 @@ def house_questions(
                 removed[e.reason] += 1
                 continue
             target_room, target_obj = _target(scene, template, values)
+            also = values[template["view_also"]] if "view_also" in template else None
             seen.add(text)
             out.append(
                 Question(
@@ -267,6 +270,7 @@ def house_questions(
                     program=program,
                     target_object=target_obj,
                     target_room=target_room,
+                    view_also=None if also is None else int(also),
                 )
             )
     return out, removed
