@@ -40,7 +40,7 @@ def eval_vqa(data_dir, run_dir=None, split: str = "test", progress=None) -> dict
     """Metrics of the VQA and blind models of ``run_dir`` (the shipped ones when None)."""
     run_dir = Path(run_dir) if run_dir is not None else SHIPPED
     dataset = load_dataset(data_dir)
-    feats, ids, _ = features_for(data_dir, dataset, run_dir / "cnn.pt", progress)
+    feats, ids, encoder_key = features_for(data_dir, dataset, run_dir / "cnn.pt", progress)
     table = question_table(dataset, ids)
     sel = np.arange(len(ids)) if split == "all" else np.flatnonzero(table["splits"] == split)
     if len(sel) == 0:
@@ -54,6 +54,10 @@ def eval_vqa(data_dir, run_dir=None, split: str = "test", progress=None) -> dict
             out.setdefault("warnings", []).append(
                 f"{name}.pt was trained on dataset {ck['dataset']}, "
                 f"this is {dataset['fingerprint']}"
+            )
+        if ck.get("encoder") != encoder_key:
+            out.setdefault("warnings", []).append(
+                f"{name}.pt was trained on features of another CNN than {run_dir}/cnn.pt"
             )
         scores = predict(model, table["tokens"][sel], feats[sel])
         r = report(ranks(scores, truth), types)
