@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from eqa.data.format import house_path  # noqa: E402
 from eqa.house.mesh import house_mesh  # noqa: E402
 from eqa.house.model import load_house  # noqa: E402
+from eqa.house.topdown import save_figure  # noqa: E402
 from eqa.sim.agent import N_HEADINGS  # noqa: E402
 from eqa.sim.render import Renderer  # noqa: E402
 from eqa.sim.views import topdown_frame  # noqa: E402
@@ -68,8 +69,5 @@ def save_examples(
                 ax.set_xticks([])
                 ax.set_yticks([])
     fig.tight_layout()
-    tmp = f"{out}.tmp.png"
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    os.replace(tmp, out)
+    save_figure(fig, out, 100)
     return [q["id"] for q in chosen]

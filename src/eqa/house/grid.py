@@ -128,11 +128,6 @@ class OccupancyGrid:
         """World (x, y) of the centre of cell (row i, column j)."""
         return (float(self.xs[j]), float(self.ys[i]))
 
-    def is_free(self, x: float, y: float) -> bool:
-        """True when the cell containing (x, y) is free."""
-        j, i = self.world_to_cell(x, y)
-        return 0 <= i < self.shape[0] and 0 <= j < self.shape[1] and bool(self.free[i, j])
-
     def room_at(self, x: float, y: float) -> int:
         """Room id at (x, y), -1 outside every room."""
         j, i = self.world_to_cell(x, y)

@@ -126,6 +126,11 @@ def save_map(
         f"house {house.id}: {len(house.rooms)} rooms, {len(house.objects)} objects", fontsize=10
     )
     fig.tight_layout()
+    save_figure(fig, out, dpi)
+
+
+def save_figure(fig: plt.Figure, out: str | os.PathLike, dpi: int) -> None:
+    """Write ``fig`` to the PNG ``out`` atomically (temporary file, then rename) and close it."""
     tmp = f"{out}.tmp.png"
     fig.savefig(tmp, dpi=dpi)
     plt.close(fig)

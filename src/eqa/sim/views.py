@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 
 from eqa.house.catalog import SEMANTIC_NAMES  # noqa: E402
 from eqa.house.model import House  # noqa: E402
-from eqa.house.topdown import draw_house  # noqa: E402
+from eqa.house.topdown import draw_house, save_figure  # noqa: E402
 from eqa.sim.render import FAR, Frame  # noqa: E402
 
 
@@ -59,10 +59,7 @@ def save_triple(frame: Frame, out: str | os.PathLike, title: str = "") -> None:
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    tmp = f"{out}.tmp.png"
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, out)
+    save_figure(fig, out, 110)
 
 
 def topdown_frame(

@@ -209,6 +209,7 @@ def save_predictions(model: MultitaskCNN, arrays: dict[str, np.ndarray], out, n:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from eqa.house.topdown import save_figure
     from eqa.sim.views import id_colors
 
     model.eval()
@@ -234,6 +235,5 @@ def save_predictions(model: MultitaskCNN, arrays: dict[str, np.ndarray], out, n:
             if r == 0:
                 ax.set_title(cols[c], fontsize=9)
     fig.tight_layout()
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
+    save_figure(fig, out, 90)
     model.train()
