@@ -1,0 +1,263 @@
+"""Navigating agents for batches of episodes: the learned navigators and the baselines.
+
+Every agent acts for many episodes at once. ``start(tokens)`` begins a batch; each call of
+``step(idx, feats, forced)`` advances the episodes ``idx`` by one action, given the features of
+the frame each one sees (None for agents that do not look). With ``forced`` the agent is
+teacher-forced: it takes those actions and updates its memory as if it had chosen them (the
+warm-up over the expert steps before a spawn). PACMAN records its planner and controller
+decisions, so that RL can recompute their log-probabilities.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from eqa.models.nav import (
+    MAX_REPEATS,
+    N_FRAMES,
+    START,
+    STOP,
+    Hierarchy,
+    LSTMNav,
+    Pacman,
+    ReactiveNav,
+    make_navigator,
+)
+from eqa.sim.agent import FORWARD
+from eqa.train.common import load_checkpoint
+
+
+def load_navigator(path, dataset: dict | None = None) -> tuple[torch.nn.Module, dict]:
+    """A trained navigator and its checkpoint; refuses one that does not fit ``dataset``."""
+    ck = load_checkpoint(path)
+    model = make_navigator(ck["config"]["model"], ck["feature_dim"], ck["vocab_size"])
+    if dataset is not None and ck["vocab_size"] != len(dataset["vocab"]["questions"]):
+        raise ValueError(
+            f"{path}: trained on a question vocabulary of {ck['vocab_size']} tokens, this "
+            f"dataset has {len(dataset['vocab']['questions'])}; retrain with `eqa train nav`"
+        )
+    model.load_state_dict(ck["model"])
+    model.eval()
+    return model, ck
+
+
+class Agent:
+    """Base class; subclasses set ``needs_features`` and implement ``_act``."""
+
+    needs_features = True
+
+    def __init__(self, seed: int = 0, sample: bool = False):
+        """``sample``: draw actions from the policy (RL) instead of taking the most likely."""
+        self.sample = sample
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def start(self, tokens: torch.Tensor) -> None:
+        """Begin ``len(tokens)`` episodes with these questions (B, L)."""
+        self.n = len(tokens)
+        self.tokens = tokens
+
+    def step(self, idx: np.ndarray, feats: torch.Tensor | None, forced=None) -> np.ndarray:
+        """Actions (len(idx),) for episodes ``idx``; with ``forced``, take those instead."""
+        with torch.no_grad():
+            return np.asarray(self._act(np.asarray(idx), feats, forced), dtype=np.int64)
+
+    def _choose(self, logits: torch.Tensor) -> torch.Tensor:
+        if self.sample:
+            return torch.multinomial(logits.softmax(-1), 1, generator=self.gen).squeeze(-1)
+        return logits.argmax(-1)
+
+
+class ForwardAgent(Agent):
+    """Forward-only: always moves forward, never stops (ends at the action limit)."""
+
+    needs_features = False
+
+    def _act(self, idx, feats, forced):
+        return forced if forced is not None else np.full(len(idx), FORWARD)
+
+
+class RandomAgent(Agent):
+    """Uniformly random among the four actions (so it usually stops within a few steps)."""
+
+    needs_features = False
+
+    def start(self, tokens, seeds=None):
+        """``seeds``: one per episode, so an episode's actions do not depend on its batch."""
+        super().start(tokens)
+        seeds = range(self.n) if seeds is None else seeds
+        self.rngs = [np.random.default_rng(s) for s in seeds]
+
+    def _act(self, idx, feats, forced):
+        if forced is not None:
+            return forced
+        return np.array([self.rngs[i].integers(4) for i in idx])
+
+
+class ReplayAgent(Agent):
+    """Replays given action sequences (the expert's for ShortestPath+VQA, a human's)."""
+
+    needs_features = False
+
+    def start(self, tokens, actions=None):
+        """``actions``: per episode, the actions to take from the spawn on."""
+        super().start(tokens)
+        self.plans = [list(a) for a in actions]
+        self.t = np.zeros(self.n, dtype=int)
+
+    def _act(self, idx, feats, forced):
+        if forced is not None:
+            return forced
+        out = []
+        for i in idx:
+            out.append(self.plans[i][self.t[i]] if self.t[i] < len(self.plans[i]) else STOP)
+            self.t[i] += 1
+        return out
+
+
+class ReactiveAgent(Agent):
+    """Reactive / Reactive+Q: acts on the last 5 frames it saw (warm-up frames included)."""
+
+    def __init__(self, model: ReactiveNav, **kw):
+        """A trained :class:`ReactiveNav`."""
+        super().__init__(**kw)
+        self.model = model
+
+    def start(self, tokens):
+        """Encode the questions; empty frame memories."""
+        super().start(tokens)
+        with torch.no_grad():
+            self.q = self.model.encode_question(tokens, self.n)
+        self.memory: list[list[torch.Tensor]] = [[] for _ in range(self.n)]
+
+    def _act(self, idx, feats, forced):
+        stacks = []
+        for k, i in enumerate(idx):
+            m = self.memory[i]
+            m.append(feats[k])
+            del m[:-N_FRAMES]
+            stacks.append(torch.stack([m[0]] * (N_FRAMES - len(m)) + m))
+        if forced is not None:
+            return forced
+        return self._choose(self.model(torch.stack(stacks), self.q[idx])).numpy()
+
+
+class LSTMAgent(Agent):
+    """LSTM / LSTM+Q: one recurrent step per action, fed the previous action."""
+
+    def __init__(self, model: LSTMNav, **kw):
+        """A trained :class:`LSTMNav`."""
+        super().__init__(**kw)
+        self.model = model
+
+    def start(self, tokens):
+        """Encode the questions; zero states, previous action START."""
+        super().start(tokens)
+        with torch.no_grad():
+            self.q = self.model.encode_question(tokens, self.n)
+        hid = self.model.rnn.hidden_size
+        self.h = torch.zeros(1, self.n, hid)
+        self.c = torch.zeros(1, self.n, hid)
+        self.prev = torch.full((self.n,), START)
+
+    def _act(self, idx, feats, forced):
+        t = torch.from_numpy(idx)
+        logits, (h, c) = self.model(
+            feats[:, None], self.prev[t, None], self.q[t], (self.h[:, t], self.c[:, t])
+        )
+        self.h[:, t], self.c[:, t] = h, c
+        a = (
+            torch.from_numpy(np.asarray(forced))
+            if forced is not None
+            else self._choose(logits[:, 0])
+        )
+        self.prev[t] = a
+        return a.numpy()
+
+
+class PacmanAgent(Agent):
+    """PACMAN: the planner picks an action, the controller repeats it or hands back control."""
+
+    def __init__(self, model: Pacman, **kw):
+        """A trained :class:`Pacman`."""
+        super().__init__(**kw)
+        self.model = model
+
+    def start(self, tokens):
+        """Encode the questions; planner state zero; the next decision is the planner's."""
+        super().start(tokens)
+        with torch.no_grad():
+            self.q = self.model.encode_question(tokens, self.n)
+        self.h = torch.zeros(1, self.n, self.model.planner.hidden_size)
+        self.prev = torch.full((self.n,), START)
+        self.action = np.full(self.n, -1)  # the current run's action; -1: the planner decides
+        self.repeats = np.zeros(self.n, dtype=int)
+        self.t = np.zeros(self.n, dtype=int)
+        self.decisions = [{"pt": [], "pa": [], "ct": [], "cl": [], "cr": []} for _ in range(self.n)]
+
+    def _act(self, idx, feats, forced):
+        n = len(idx)
+        out = np.full(n, -1)
+        # Controller: episodes in a run decide whether to repeat its action.
+        ctl = np.flatnonzero(self.action[idx] >= 0)
+        if len(ctl):
+            ep = torch.from_numpy(idx[ctl])
+            logits = self.model.control(
+                feats[ctl], torch.from_numpy(self.action[idx[ctl]]), self.h[0, ep]
+            )
+            if forced is not None:
+                f = np.asarray(forced)[ctl]
+                label = (f == self.action[idx[ctl]]) & (self.repeats[idx[ctl]] < MAX_REPEATS)
+            else:
+                label = self._choose(logits).numpy().astype(bool)
+                label &= self.repeats[idx[ctl]] < MAX_REPEATS
+            for k, lab in zip(ctl, label, strict=True):
+                i = idx[k]
+                d = self.decisions[i]
+                d["ct"].append(self.t[i])
+                d["cl"].append(int(lab))
+                d["cr"].append(len(d["pt"]) - 1)
+                if lab:
+                    out[k] = self.action[i]
+                    self.repeats[i] += 1
+                else:
+                    self.action[i] = -1
+        # Planner: episodes without a run (new, or just handed back) choose the next action.
+        plan = np.flatnonzero(out < 0)
+        if len(plan):
+            ep = torch.from_numpy(idx[plan])
+            logits, _, h = self.model.plan(
+                feats[plan][:, None], self.prev[ep][:, None], self.q[ep], self.h[:, ep].contiguous()
+            )
+            self.h[:, ep] = h
+            if forced is not None:
+                a = np.asarray(forced)[plan]
+            else:
+                a = self._choose(logits[:, 0]).numpy()
+            for k, ak in zip(plan, a, strict=True):
+                i = idx[k]
+                out[k] = ak
+                self.action[i] = ak
+                self.repeats[i] = 0
+                self.decisions[i]["pt"].append(self.t[i])
+                self.decisions[i]["pa"].append(int(ak))
+        self.prev[torch.from_numpy(idx)] = torch.from_numpy(out)
+        self.t[idx] += 1
+        return out
+
+    def hierarchy(self, i: int) -> Hierarchy:
+        """The decisions episode ``i`` took (forced ones included), as a :class:`Hierarchy`."""
+        d = self.decisions[i]
+        a = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
+        return Hierarchy(a(d["pt"]), a(d["pa"]), a(d["ct"]), a(d["cl"]), a(d["cr"]))
+
+
+def make_agent(model: torch.nn.Module, **kw) -> Agent:
+    """The agent that drives a trained navigator."""
+    if isinstance(model, Pacman):
+        return PacmanAgent(model, **kw)
+    if isinstance(model, LSTMNav):
+        return LSTMAgent(model, **kw)
+    if isinstance(model, ReactiveNav):
+        return ReactiveAgent(model, **kw)
+    raise TypeError(f"no agent for {type(model).__name__}")

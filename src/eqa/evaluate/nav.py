@@ -1,0 +1,277 @@
+"""``eqa eval nav``: the paper's main table (navigation and answering at T-10, T-30, T-50).
+
+Every test question's agent is spawned 10, 30 and 50 actions before the end of its expert path
+and run by each navigator for at most 100 actions (:mod:`eqa.evaluate.episodes`); the frozen VQA
+model answers from its last 5 frames. Metrics per row and spawn (REFERENCE.md, "Metrics"):
+
+- ``d_T``, ``d_delta`` (= d_0 - d_T), ``d_min``: geodesic metres to the target region;
+- ``r_T`` / ``r_e``: share of episodes ending in / ever entering the target's room;
+- ``stop``: share where the agent chose stop before the action limit;
+- ``mean_rank`` and ``accuracy`` of the true answer (ties do not count against it).
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eqa.data.format import load_dataset
+from eqa.evaluate.answers import bootstrap_ci
+from eqa.evaluate.episodes import Episode, init_worker, run_house
+from eqa.parallel import default_workers, imap
+from eqa.progress import silent
+
+SPAWNS = ("T10", "T30", "T50")
+LEARNED = {
+    "Reactive": "nav_reactive.pt",
+    "LSTM": "nav_lstm.pt",
+    "Reactive+Q": "nav_reactive-q.pt",
+    "LSTM+Q": "nav_lstm-q.pt",
+    "PACMAN+Q": "nav_pacman.pt",
+    "PACMAN-RL+Q": "nav_pacman-rl.pt",
+}
+BASELINES = ("Forward-only", "Random", "ShortestPath+VQA")
+ROWS = (*LEARNED, *BASELINES, "HumanNav")
+METRICS = ("d_T", "d_delta", "d_min", "r_T", "r_e", "stop", "mean_rank", "accuracy")
+CI_METRICS = ("d_T", "d_delta", "mean_rank", "accuracy")
+HUMAN_DB = "demos.sqlite"
+
+# The paper's Table 1 (Das et al. 2018), T-10 / T-30 / T-50; None where it has no entry.
+PAPER: dict[str, dict[str, tuple]] = {
+    "Reactive": {"d_T": (2.09, 2.72, 3.14), "d_delta": (-1.44, -1.09, -0.31),
+                 "d_min": (0.29, 1.01, 1.82), "r_T": (.50, .49, .47), "r_e": (.52, .53, .48),
+                 "stop": (None,) * 3, "mean_rank": (3.18, 3.56, 3.31)},
+    "LSTM": {"d_T": (1.75, 2.37, 2.90), "d_delta": (-1.10, -0.74, -0.07),
+             "d_min": (0.34, 1.06, 2.05), "r_T": (.55, .53, .44), "r_e": (.59, .57, .50),
+             "stop": (.80, .75, .80), "mean_rank": (3.35, 3.07, 3.55)},
+    "Reactive+Q": {"d_T": (1.58, 2.27, 2.89), "d_delta": (-0.94, -0.63, -0.06),
+                   "d_min": (0.31, 1.09, 1.96), "r_T": (.52, .51, .45), "r_e": (.55, .57, .54),
+                   "stop": (None,) * 3, "mean_rank": (3.17, 3.54, 3.37)},
+    "LSTM+Q": {"d_T": (1.13, 2.23, 2.89), "d_delta": (-0.48, -0.59, -0.06),
+               "d_min": (0.28, 0.97, 1.91), "r_T": (.63, .53, .45), "r_e": (.64, .59, .54),
+               "stop": (.80, .71, .68), "mean_rank": (3.11, 3.39, 3.31)},
+    "PACMAN+Q": {"d_T": (0.46, 1.50, 2.74), "d_delta": (0.16, 0.15, 0.12),
+                 "d_min": (0.42, 1.42, 2.63), "r_T": (.58, .54, .45), "r_e": (.60, .56, .46),
+                 "stop": (1.0, 1.0, 1.0), "mean_rank": (3.09, 3.13, 3.25)},
+    "PACMAN-RL+Q": {"d_T": (1.67, 2.19, 2.86), "d_delta": (-1.05, -0.52, 0.01),
+                    "d_min": (0.24, 0.93, 1.94), "r_T": (.57, .56, .45), "r_e": (.65, .62, .52),
+                    "stop": (.32, .32, .24), "mean_rank": (3.13, 2.99, 3.22)},
+    "HumanNav": {"d_T": (0.81, 0.81, 0.81), "d_delta": (0.44, 1.62, 2.85),
+                 "d_min": (0.33, 0.33, 0.33), "r_T": (.86, .86, .86), "r_e": (.87, .89, .89),
+                 "stop": (None,) * 3, "mean_rank": (None,) * 3},
+    "ShortestPath+VQA": {"d_T": (None,) * 3, "d_delta": (0.85, 2.78, 4.86),
+                         "d_min": (None,) * 3, "r_T": (None,) * 3, "r_e": (None,) * 3,
+                         "stop": (None,) * 3, "mean_rank": (3.21, 3.21, 3.21)},
+}  # fmt: skip
+
+
+def episode_metrics(e: Episode) -> dict[str, float]:
+    """The paper's metrics of one episode."""
+    d = np.asarray(e.distances, dtype=float)
+    d[~np.isfinite(d)] = np.nan
+    rank = 1 + int((e.scores > e.scores[e.answer]).sum()) if e.scores is not None else np.nan
+    return {
+        "d_0": float(d[0]),
+        "d_T": float(d[-1]),
+        "d_delta": float(d[0] - d[-1]),
+        "d_min": float(np.nanmin(d)) if np.isfinite(d).any() else np.nan,
+        "r_T": float(e.rooms[-1] == e.target_room),
+        "r_e": float(any(r == e.target_room for r in e.rooms)),
+        "stop": float(e.stopped),
+        "mean_rank": float(rank),
+        "accuracy": float(rank == 1),
+        "actions": float(len(e.actions)),
+    }
+
+
+def aggregate(episodes: list[Episode], types: dict[str, str]) -> dict[str, Any]:
+    """Mean metrics (and 95% bootstrap intervals) per row and spawn, and per question type."""
+    groups: dict[tuple, list[dict]] = {}
+    for e in episodes:
+        m = episode_metrics(e)
+        groups.setdefault((e.row, e.spawn), []).append(m)
+        groups.setdefault((e.row, e.spawn, types[e.question]), []).append(m)
+    rows: dict[str, Any] = {}
+    by_type: dict[str, Any] = {}
+    for key, ms in sorted(groups.items()):
+        table = {k: np.array([m[k] for m in ms]) for k in ms[0]}
+        cell = {k: float(np.nanmean(v)) for k, v in table.items()}
+        cell["episodes"] = len(ms)
+        if len(key) == 2:
+            cell["ci95"] = {k: bootstrap_ci(table[k][np.isfinite(table[k])]) for k in CI_METRICS}
+            rows.setdefault(key[0], {})[key[1]] = cell
+        else:
+            by_type.setdefault(key[0], {}).setdefault(key[2], {})[key[1]] = cell
+    order = {r: k for k, r in enumerate(ROWS)}
+    rows = dict(sorted(rows.items(), key=lambda kv: order.get(kv[0], len(order))))
+    return {"rows": rows, "by_type": by_type}
+
+
+def human_replays(data_dir, questions: set[str]) -> dict[tuple, list[int]]:
+    """Recorded human demonstrations (``DATA/demos.sqlite``) as {(question, spawn, row): actions}.
+
+    The table ``demos(question TEXT, spawn TEXT, actions TEXT)`` holds one JSON action list per
+    (question, spawn); the web tele-operation app writes it. Missing file: no demonstrations.
+    """
+    path = Path(data_dir) / HUMAN_DB
+    if not path.exists():
+        return {}
+    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+        rows = db.execute("SELECT question, spawn, actions FROM demos").fetchall()
+    return {(q, s, "HumanNav"): json.loads(a) for q, s, a in rows if q in questions}
+
+
+def resolve_checkpoints(ckpt_dir) -> dict[str, Path]:
+    """The run folder's navigator checkpoints that exist, by row name."""
+    ckpt_dir = Path(ckpt_dir)
+    return {row: ckpt_dir / f for row, f in LEARNED.items() if (ckpt_dir / f).exists()}
+
+
+def eval_nav(
+    data_dir,
+    ckpt_dir=None,
+    split: str = "test",
+    max_questions: int | None = None,
+    rows: list[str] | None = None,
+    workers: int | None = None,
+    seed: int = 0,
+    progress=None,
+    keep_episodes: bool = False,
+) -> dict[str, Any]:
+    """The navigation table for ``split``; see the module docstring.
+
+    ``keep_episodes`` adds the :class:`Episode` objects under ``"episodes"`` (not JSON).
+    """
+    from eqa.evaluate.vqa import SHIPPED
+
+    ckpt_dir = Path(ckpt_dir) if ckpt_dir is not None else SHIPPED
+    dataset = load_dataset(data_dir)
+    if split not in dataset["splits"]:
+        raise ValueError(f"no split {split!r}; the dataset has {', '.join(dataset['splits'])}")
+    navs = resolve_checkpoints(ckpt_dir)
+    wanted = list(rows) if rows else [*navs, *BASELINES, "HumanNav"]
+    unknown = [r for r in wanted if r not in ROWS]
+    if unknown:
+        raise ValueError(f"unknown rows {unknown}; choose from {', '.join(ROWS)}")
+    missing = [r for r in wanted if r in LEARNED and r not in navs]
+    if missing:
+        raise FileNotFoundError(
+            f"{ckpt_dir}: no checkpoint for {', '.join(missing)} "
+            f"({', '.join(LEARNED[r] for r in missing)}); train them with `eqa train nav` / "
+            "`eqa train rl`, or leave those rows out"
+        )
+    qids = [
+        q["id"] for h in sorted(dataset["splits"][split]) for q in dataset["questions"].get(h, [])
+    ]
+    if max_questions is not None:
+        qids = qids[:max_questions]
+    if not qids:
+        raise ValueError(f"split {split!r} has no questions")
+    chosen = set(qids)
+    types = {q["id"]: q["type"] for qs in dataset["questions"].values() for q in qs}
+    replays = human_replays(data_dir, chosen) if "HumanNav" in wanted else {}
+    notes = []
+    run_rows = [r for r in wanted if r != "HumanNav"]
+    if "HumanNav" in wanted and not replays:
+        notes.append(
+            f"HumanNav: no human demonstrations are recorded ({Path(data_dir) / HUMAN_DB})"
+        )
+    jobs = []
+    for hid in sorted(dataset["splits"][split]):
+        qs = [q["id"] for q in dataset["questions"].get(hid, []) if q["id"] in chosen]
+        if qs:
+            jobs.append({"house": hid, "questions": qs, "spawns": list(SPAWNS),
+                         "rows": run_rows, "seed": seed})  # fmt: skip
+            hr = {k: v for k, v in replays.items() if k[0] in qs}
+            if hr:
+                spawns = sorted({k[1] for k in hr})
+                jobs.append({"house": hid, "questions": sorted({k[0] for k in hr}),
+                             "spawns": spawns, "rows": ["HumanNav"], "replays": hr})  # fmt: skip
+    episodes: list[Episode] = []
+    counters = {"rendered": 0, "steps": 0}
+    t0 = time.perf_counter()
+    navigators = {r: str(p) for r, p in navs.items() if r in run_rows}
+    init = (str(data_dir), str(ckpt_dir / "cnn.pt"), str(ckpt_dir / "vqa.pt"), navigators)
+    with (progress or silent)("navigation episodes", len(qids)) as adv:
+        for eps, c in imap(run_house, jobs, workers or default_workers(), init_worker, init):
+            if eps and eps[0].row == "HumanNav":
+                episodes += [e for e in eps if (e.question, e.spawn, "HumanNav") in replays]
+                continue
+            episodes += eps
+            for k in counters:
+                counters[k] += c[k]
+            adv(len({e.question for e in eps}))
+    seconds = time.perf_counter() - t0
+    out = aggregate(episodes, types)
+    out.update(
+        questions=len(qids),
+        split=split,
+        checkpoints=str(ckpt_dir),
+        notes=notes,
+        seconds=round(seconds, 1),
+        throughput={
+            "episodes_per_s": round(len(episodes) / seconds, 2),
+            "steps_per_s": round(counters["steps"] / seconds, 1),
+            "frames_rendered": counters["rendered"],
+        },
+        paper={r: {k: list(v) for k, v in p.items()} for r, p in PAPER.items()},
+    )
+    if keep_episodes:
+        out["episodes"] = episodes
+    return out
+
+
+def _fmt(v, pct: bool) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "-"
+    return f"{100 * v:.0f}%" if pct else f"{v:.2f}"
+
+
+def markdown_table(result: dict[str, Any], with_paper: bool = True) -> str:
+    """The paper's layout: one line per row, each metric at T-10 / T-30 / T-50."""
+    cols = ("d_T", "d_delta", "d_min", "r_T", "r_e", "stop", "mean_rank", "accuracy")
+    names = {"d_T": "d_T", "d_delta": "d_Δ", "d_min": "d_min", "r_T": "%r_T", "r_e": "%r_e",
+             "stop": "%stop", "mean_rank": "MR", "accuracy": "acc"}  # fmt: skip
+    pct = {"r_T", "r_e", "stop", "accuracy"}
+    head = "| row | " + " | ".join(f"{names[c]} T-10 / 30 / 50" for c in cols) + " |"
+    lines = [head, "|---" * (len(cols) + 1) + "|"]
+    for row in ROWS:
+        for source in ("ours", "paper") if with_paper else ("ours",):
+            if source == "ours":
+                cells = result["rows"].get(row)
+                if cells is None:
+                    continue
+                vals = {c: [cells[s][c] if s in cells else None for s in SPAWNS] for c in cols}
+                label = row
+            else:
+                if row not in PAPER:
+                    continue
+                vals = {c: list(PAPER[row].get(c, (None,) * 3)) for c in cols}
+                label = f"*{row} (paper)*"
+            parts = [" / ".join(_fmt(v, c in pct) for v in vals[c]) for c in cols]
+            lines.append(f"| {label} | " + " | ".join(parts) + " |")
+    return "\n".join(lines)
+
+
+def write_results(result: dict[str, Any], folder) -> None:
+    """``table.md`` (ours beside the paper's) and ``table.json`` in ``folder``, atomically."""
+    from eqa.house.model import atomic_write_text
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(folder / "table.json", json.dumps(result, indent=1, default=float))
+    md = [
+        f"# Navigation and answering, {result['split']} split ({result['questions']} questions)",
+        "",
+        "Each cell: T-10 / T-30 / T-50. Paper rows: Das et al. 2018, Table 1.",
+        "",
+        markdown_table(result),
+        "",
+        *[f"- {n}" for n in result.get("notes", [])],
+    ]
+    atomic_write_text(folder / "table.md", "\n".join(md) + "\n")
