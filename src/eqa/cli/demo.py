@@ -112,3 +112,54 @@ def _answer_questions(out: Path, seed: int) -> None:
         f"{len(ids)} questions: VQA {100 * acc['vqa']:.0f}% correct, question-only (blind) "
         f"{100 * acc['blind']:.0f}%; answer a dataset with `eqa eval vqa --data {data}`"
     )
+    _navigate(out, data)
+
+
+def _navigate(out: Path, data: Path, episodes: int = 3) -> None:
+    """Run the shipped navigators on the unseen houses; a small table and a few animations."""
+    from rich.table import Table
+
+    from eqa.data.format import house_path, load_dataset
+    from eqa.evaluate.animate import episode_animation
+    from eqa.evaluate.nav import SPAWNS, eval_nav
+    from eqa.evaluate.vqa import SHIPPED
+    from eqa.house.model import load_house
+
+    if not (SHIPPED / "nav_pacman.pt").exists():
+        console.print(f"no shipped navigators in {SHIPPED}: skipping navigation")
+        return
+    console.print("the shipped navigators on the same unseen houses (test split)")
+    res = eval_nav(data, None, "test", progress=progress_bar, keep_episodes=True)
+    t = Table(title=f"navigation + answering, {res['questions']} questions, T-10 / T-30 / T-50")
+    for col in ("row", "d_T (m)", "d_Δ (m)", "%stop", "MR", "accuracy"):
+        t.add_column(col, justify="left" if col == "row" else "right")
+    for row, cells in res["rows"].items():
+        t.add_row(
+            row,
+            *(
+                " / ".join(fmt(cells[s][k]) for s in SPAWNS)
+                for k, fmt in (
+                    ("d_T", "{:.2f}".format),
+                    ("d_delta", "{:+.2f}".format),
+                    ("stop", lambda v: f"{100 * v:.0f}%"),
+                    ("mean_rank", "{:.2f}".format),
+                    ("accuracy", lambda v: f"{100 * v:.0f}%"),
+                )
+            ),
+        )
+    console.print(t)
+    d = load_dataset(data)
+    by_id = {q["id"]: q for qs in d["questions"].values() for q in qs}
+    names = sorted(d["vocab"]["answers"], key=d["vocab"]["answers"].get)
+    row = "PACMAN-RL+Q" if "PACMAN-RL+Q" in res["rows"] else "PACMAN+Q"
+    chosen = [e for e in res["episodes"] if e.row == row and e.spawn == "T30"][:episodes]
+    written = []
+    for k, e in enumerate(chosen):
+        q = by_id[e.question]
+        house = load_house(house_path(data, d, q["house"]))
+        target = q["target"].get("object")
+        xy = house.objects[target].position[:2] if target is not None else e.poses[-1][:2]
+        path = out / f"episode_{k}.gif"
+        episode_animation(house, e, q["question"], names, tuple(xy), path)
+        written.append(str(path))
+    console.print(f"animations ({row}, T-30): {', '.join(written)}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.console import Console
 from rich.table import Table
 
 from eqa.cli.common import console, emit_json, fail, progress_bar
@@ -66,3 +67,78 @@ def vqa(
             f"+- {100 * s['accuracy']['std']:.1f}%, MR {s['mean_rank']['mean']:.2f} "
             f"+- {s['mean_rank']['std']:.2f}, blind {100 * s['blind_accuracy']['mean']:.1f}%"
         )
+
+
+@app.command()
+def nav(
+    data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
+    ckpt: Path | None = typer.Option(
+        None,
+        "--ckpt",
+        help="Run folder with cnn.pt, vqa.pt and nav_*.pt. Default: the shipped cpu checkpoints.",
+    ),
+    split: str = typer.Option("test", "--split", help="train, val or test."),
+    max_questions: int | None = typer.Option(
+        None, "--max-questions", help="Only the first N questions (houses in order)."
+    ),
+    row: list[str] = typer.Option([], "--row", help="Only these rows (repeatable)."),
+    workers: int | None = typer.Option(None, "--workers", help="Processes (one per core)."),
+    out: Path | None = typer.Option(None, "--out", help="Also write table.md and table.json here."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """The paper's table: navigate from T-10 / T-30 / T-50, then answer from the last 5 frames."""
+    from eqa.data.format import DatasetFormatError
+    from eqa.evaluate.nav import eval_nav, write_results
+
+    try:
+        result = eval_nav(
+            data, ckpt, split, max_questions, row or None, workers, progress=progress_bar
+        )
+    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
+        raise fail(str(e)) from None
+    if out is not None:
+        write_results(result, out)
+    if as_json:
+        emit_json(result)
+        return
+    print_nav_table(result)
+
+
+def print_nav_table(result: dict) -> None:
+    """The paper's layout on the console, ours beside the paper's numbers."""
+    from eqa.evaluate.nav import PAPER, SPAWNS
+
+    cols = (("d_T", "d_T", False), ("d_delta", "d_Δ", False), ("d_min", "d_min", False),
+            ("r_T", "%r_T", True), ("r_e", "%r_e", True), ("stop", "%stop", True),
+            ("mean_rank", "MR", False), ("accuracy", "acc", True))  # fmt: skip
+    t = Table(
+        title=f"navigation + answering ({result['split']}, {result['questions']} questions; "
+        "T-10 / T-30 / T-50; paper's numbers dim)"
+    )
+    t.add_column("row")
+    for _, name, _ in cols:
+        t.add_column(name, justify="right")
+
+    def fmt(v, pct):
+        if v is None or v != v:
+            return "-"
+        return f"{100 * v:.0f}%" if pct else f"{v:.2f}"
+
+    for row, cells in result["rows"].items():
+        t.add_row(row, *(" / ".join(fmt(cells[s][k] if s in cells else None, p) for s in SPAWNS)
+                         for k, _, p in cols))  # fmt: skip
+        if row in PAPER:
+            t.add_row(
+                "[dim]paper[/dim]",
+                *(f"[dim]{' / '.join(fmt(v, p) for v in PAPER[row].get(k, (None,) * 3))}[/dim]"
+                  for k, _, p in cols),
+            )  # fmt: skip
+    wide = Console(stderr=True, width=max(console.width, 160))
+    wide.print(t)
+    for note in result.get("notes", []):
+        console.print(note)
+    tp = result["throughput"]
+    console.print(
+        f"{result['seconds']:.0f} s: {tp['episodes_per_s']:.1f} episodes/s, "
+        f"{tp['steps_per_s']:.0f} steps/s"
+    )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
 from eqa.cli import bench, dataset, demo, evaluate, houses, sim, train
@@ -21,3 +23,32 @@ app.command(name="demo")(demo.demo)
 
 if __name__ == "__main__":
     app()
+
+
+@app.command()
+def reproduce(
+    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    out: Path | None = typer.Option(None, "--out", help="Results folder (default results/PRESET)."),
+    data: Path | None = typer.Option(
+        None, "--data", help="Use (or build) the dataset here instead of OUT/data."
+    ),
+    seed: int = typer.Option(0, "--seed"),
+    houses: int | None = typer.Option(None, "--houses", min=3, help="Override the house count."),
+    as_json: bool = typer.Option(False, "--json", help="Print the table's JSON on stdout."),
+) -> None:
+    """Every stage from houses to the paper's table, resumable; writes OUT/table.md and .json."""
+    from eqa.cli.common import console, emit_json, fail, progress_bar
+    from eqa.cli.evaluate import print_nav_table
+    from eqa.data.format import DatasetFormatError
+    from eqa.reproduce import reproduce as run
+
+    out = out or Path("results") / preset
+    try:
+        result = run(preset, out, data, seed, houses, progress=progress_bar, log=console.print)
+    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
+        raise fail(str(e)) from None
+    if as_json:
+        emit_json(result)
+        return
+    print_nav_table(result)
+    console.print(f"table: {out}/table.md, {out}/table.json; configs: {out}/configs.json")

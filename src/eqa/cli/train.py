@@ -68,3 +68,63 @@ def vqa(
     if as_json:
         emit_json(m)
     console.print(f"{model}: val accuracy {100 * m['val_accuracy']:.1f}%; {run}/{model}.pt")
+
+
+@app.command()
+def nav(
+    data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
+    run: Path = typer.Option(Path("runs/cpu"), "--run", help="Run folder (holding cnn.pt)."),
+    model: str = typer.Option(
+        "pacman", "--model", help="reactive, lstm, reactive-q, lstm-q or pacman."
+    ),
+    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    seed: int = typer.Option(0, "--seed"),
+    epochs: int | None = typer.Option(None, "--epochs", help="Override the preset."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+) -> None:
+    """Imitation learning of a navigator on the expert paths; writes RUN/nav_MODEL.pt."""
+    from eqa.data.format import DatasetFormatError
+    from eqa.train.common import make_config
+    from eqa.train.nav import NavConfig, train_nav
+
+    try:
+        cfg = make_config(NavConfig, preset, "nav", seed=seed, model=model, epochs=epochs)
+        m = train_nav(cfg, data, run, progress=progress_bar)
+    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
+        raise fail(str(e)) from None
+    if as_json:
+        emit_json(m)
+    console.print(
+        f"{model}: val loss {m['val_loss']:.3f}, action accuracy {100 * m['val_accuracy']:.1f}%; "
+        f"{run}/nav_{model}.pt"
+    )
+
+
+@app.command()
+def rl(
+    data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
+    run: Path = typer.Option(
+        Path("runs/cpu"), "--run", help="Run folder (cnn.pt, vqa.pt, nav_pacman.pt)."
+    ),
+    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    seed: int = typer.Option(0, "--seed"),
+    iterations: int | None = typer.Option(None, "--iterations", help="Override the preset."),
+    workers: int | None = typer.Option(None, "--workers", help="Rollout processes (one per core)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+) -> None:
+    """REINFORCE fine-tuning of PACMAN with live rollouts; writes RUN/nav_pacman-rl.pt."""
+    from eqa.data.format import DatasetFormatError
+    from eqa.train.common import make_config
+    from eqa.train.rl import RLConfig, train_rl
+
+    try:
+        cfg = make_config(RLConfig, preset, "rl", seed=seed, iterations=iterations)
+        m = train_rl(cfg, data, run, workers=workers, progress=progress_bar)
+    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
+        raise fail(str(e)) from None
+    if as_json:
+        emit_json(m)
+    console.print(
+        f"PACMAN-RL+Q: {m['iterations']} iterations, curriculum at T-{m['curriculum_level']}, "
+        f"moving-average reward {m['moving_average_reward']:.3f}; {run}/nav_pacman-rl.pt"
+    )

@@ -1,0 +1,95 @@
+"""``eqa reproduce``: every stage from houses to the paper's table, in one resumable command.
+
+Stages, each skipped when its output exists (and each resumable inside, from its own
+checkpoints): dataset -> CNN pretraining -> VQA and blind answerers -> the five imitation
+navigators -> PACMAN RL fine-tuning -> the table on the test split. The results folder holds
+``data/`` (unless ``--data`` points elsewhere), ``run/`` (checkpoints, TensorBoard logs),
+``configs.json`` (every stage's config) and ``table.md`` / ``table.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from eqa.house.model import atomic_write_text
+from eqa.models.nav import MODELS
+from eqa.progress import silent
+
+DATASET_PRESET = {"tiny": "tiny", "cpu": "eqa-v1", "paper": "eqa-v1"}
+
+
+def reproduce(
+    preset: str,
+    out,
+    data=None,
+    seed: int = 0,
+    houses: int | None = None,
+    progress=None,
+    log=print,
+) -> dict[str, Any]:
+    """Run (or resume) the whole pipeline for a training preset; returns the table's result."""
+    from eqa.data.build import build_dataset
+    from eqa.data.config import load_config
+    from eqa.evaluate.nav import eval_nav, write_results
+    from eqa.train.cnn import CNNConfig, train_cnn
+    from eqa.train.common import make_config
+    from eqa.train.nav import NavConfig, train_nav
+    from eqa.train.rl import RLConfig, train_rl
+    from eqa.train.vqa import VQAConfig, train_vqa
+
+    if preset not in DATASET_PRESET:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(DATASET_PRESET)}")
+    out = Path(out)
+    data = Path(data) if data is not None else out / "data"
+    run = out / "run"
+    run.mkdir(parents=True, exist_ok=True)
+    bar = progress or silent
+    timings: dict[str, float] = {}
+    configs: dict[str, Any] = {"preset": preset, "seed": seed}
+
+    def stage(name: str, done: bool, fn) -> None:
+        if done:
+            log(f"stage {name}: done already, skipped")
+            return
+        log(f"stage {name}: running")
+        t0 = time.perf_counter()
+        fn()
+        timings[name] = round(time.perf_counter() - t0, 1)
+        log(f"stage {name}: finished in {timings[name]:.0f} s")
+
+    dcfg = load_config(DATASET_PRESET[preset], seed, houses)
+    configs["dataset"] = asdict(dcfg)
+    stage("dataset", (data / "dataset.json").exists(),
+          lambda: build_dataset(dcfg, data, workers=2, progress=bar))  # fmt: skip
+    cnn = make_config(CNNConfig, preset, "cnn", seed=seed)
+    configs["cnn"] = asdict(cnn)
+    stage("cnn", (run / "cnn.pt").exists(), lambda: train_cnn(cnn, data, run, progress=bar))
+    for model in ("vqa", "blind"):
+        vcfg = make_config(VQAConfig, preset, "vqa", seed=seed, model=model)
+        configs[model] = asdict(vcfg)
+        stage(model, (run / f"{model}.pt").exists(),
+              lambda c=vcfg: train_vqa(c, data, run / "cnn.pt", run, progress=bar))  # fmt: skip
+    for model in MODELS:
+        ncfg = make_config(NavConfig, preset, "nav", seed=seed, model=model)
+        configs[f"nav_{model}"] = asdict(ncfg)
+        stage(f"nav {model}", (run / f"nav_{model}.pt").exists(),
+              lambda c=ncfg: train_nav(c, data, run, progress=bar))  # fmt: skip
+    rcfg = make_config(RLConfig, preset, "rl", seed=seed)
+    configs["rl"] = asdict(rcfg)
+    stage("rl", (run / "nav_pacman-rl.pt").exists(),
+          lambda: train_rl(rcfg, data, run, progress=bar))  # fmt: skip
+    atomic_write_text(out / "configs.json", json.dumps(configs, indent=1))
+    result: dict[str, Any] = {}
+
+    def table() -> None:
+        result.update(eval_nav(data, run, "test", seed=seed, progress=bar))
+        write_results(result, out)
+
+    stage("table", False, table)
+    result["stage_seconds"] = timings
+    write_results(result, out)
+    return result
