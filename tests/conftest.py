@@ -17,3 +17,17 @@ def tiny(tmp_path_factory):
     out = tmp_path_factory.mktemp("tiny")
     build_dataset(load_config("tiny", seed=0), out, workers=2)
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tiny, tmp_path_factory):
+    """A run folder with the tiny preset's CNN, VQA and blind models trained on ``tiny``."""
+    from eqa.train.cnn import CNNConfig, train_cnn
+    from eqa.train.common import make_config
+    from eqa.train.vqa import VQAConfig, train_vqa
+
+    run = tmp_path_factory.mktemp("tiny_run")
+    train_cnn(make_config(CNNConfig, "tiny", "cnn"), tiny, run)
+    for model in ("vqa", "blind"):
+        train_vqa(make_config(VQAConfig, "tiny", "vqa", model=model), tiny, run / "cnn.pt", run)
+    return run
