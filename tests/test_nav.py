@@ -7,7 +7,7 @@ import torch
 from eqa.evaluate.agents import PacmanAgent
 from eqa.evaluate.episodes import Episode, distance_at, target_region
 from eqa.evaluate.nav import episode_metrics
-from eqa.models.nav import MAX_REPEATS, Pacman, hierarchical_targets, pacman_logprobs
+from eqa.models.nav import FORCED, MAX_REPEATS, Pacman, hierarchical_targets, pacman_logprobs
 from eqa.train.rl import RLConfig, discounted, episode_rewards, reinforce_loss
 
 F, L, R, S = 0, 1, 2, 3
@@ -66,6 +66,8 @@ def test_batched_pacman_log_probabilities_match_step_by_step_ones():
             state, outs = None, []
             for k, pt in enumerate(h.planner_t):
                 prev = first[i] if pt == 0 else torch.tensor(e[pt - 1])
+                if k > 0 and pt - h.planner_t[k - 1] == 1 + MAX_REPEATS:
+                    prev = prev + FORCED  # the previous run was cut by the repeat limit
                 logits, out, state = model.plan(frames[i, pt][None, None], prev.view(1, 1),
                                                 q[i : i + 1], state)  # fmt: skip
                 outs.append(out[0, 0])
@@ -144,3 +146,10 @@ def test_rewards_pay_for_progress_and_a_correct_answer_after_stopping():
     assert episode_rewards(wrong, cfg)[-1] == pytest.approx(-0.005)
     g = discounted(np.array([0.0, 0.0, 1.0]), 0.5)
     assert g.tolist() == [0.25, 0.5, 1.0]
+
+
+def test_rewards_stay_finite_where_a_distance_is_unknown():
+    cfg = RLConfig(preset="t", iterations=1, houses=1, questions=1, lr=1e-4)
+    e = _episode([float("inf"), float("inf"), 1.0, 1.0], [1, 1, 2, 2])
+    r = episode_rewards(e, cfg)
+    assert np.isfinite(r).all() and r[-1] == pytest.approx(1.0 - 0.005)

@@ -117,6 +117,7 @@ def _answer_questions(out: Path, seed: int) -> None:
 
 def _navigate(out: Path, data: Path, episodes: int = 3) -> None:
     """Run the shipped navigators on the unseen houses; a small table and a few animations."""
+    from rich.console import Console
     from rich.table import Table
 
     from eqa.data.format import house_path, load_dataset
@@ -147,7 +148,7 @@ def _navigate(out: Path, data: Path, episodes: int = 3) -> None:
                 )
             ),
         )
-    console.print(t)
+    Console(stderr=True, width=max(console.width, 120)).print(t)
     d = load_dataset(data)
     by_id = {q["id"]: q for qs in d["questions"].values() for q in qs}
     names = sorted(d["vocab"]["answers"], key=d["vocab"]["answers"].get)

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from eqa.models.nav import (
+    FORCED,
     MAX_REPEATS,
     N_FRAMES,
     START,
@@ -192,6 +193,7 @@ class PacmanAgent(Agent):
         self.prev = torch.full((self.n,), START)
         self.action = np.full(self.n, -1)  # the current run's action; -1: the planner decides
         self.repeats = np.zeros(self.n, dtype=int)
+        self.forced = torch.zeros(self.n, dtype=torch.long)  # last return forced by the limit
         self.t = np.zeros(self.n, dtype=int)
         self.decisions = [{"pt": [], "pa": [], "ct": [], "cl": [], "cr": []} for _ in range(self.n)]
 
@@ -221,14 +223,17 @@ class PacmanAgent(Agent):
                     out[k] = self.action[i]
                     self.repeats[i] += 1
                 else:
+                    self.forced[i] = int(self.repeats[i] >= MAX_REPEATS)
                     self.action[i] = -1
         # Planner: episodes without a run (new, or just handed back) choose the next action.
         plan = np.flatnonzero(out < 0)
         if len(plan):
             ep = torch.from_numpy(idx[plan])
+            prev = self.prev[ep] + FORCED * self.forced[ep]
             logits, _, h = self.model.plan(
-                feats[plan][:, None], self.prev[ep][:, None], self.q[ep], self.h[:, ep].contiguous()
+                feats[plan][:, None], prev[:, None], self.q[ep], self.h[:, ep].contiguous()
             )
+            self.forced[ep] = 0
             self.h[:, ep] = h
             if forced is not None:
                 a = np.asarray(forced)[plan]

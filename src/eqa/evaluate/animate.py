@@ -47,7 +47,7 @@ def episode_animation(
     p /= p.sum()
     best = np.argsort(-p)[:top][::-1]
     fig, (a_ego, a_map, a_ans) = plt.subplots(
-        1, 3, figsize=(11, 3.8), dpi=80, gridspec_kw={"width_ratios": [1, 1.2, 0.9]}
+        1, 3, figsize=(10, 3.4), dpi=72, gridspec_kw={"width_ratios": [1, 1.2, 0.9]}
     )
     fig.suptitle(f"{episode.row}, spawned {episode.spawn}: {question}", fontsize=10)
     img = a_ego.imshow(views[0])

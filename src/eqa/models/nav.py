@@ -13,6 +13,11 @@ Hierarchical imitation targets come from the flat expert actions (:func:`hierarc
 the path is cut into runs of one action, each run at most ``1 + MAX_REPEATS`` long; the planner
 sees the first step of every run, the controller every later step (label 1) and the step after
 the run (label 0, "return"), where the planner then decides again on that same frame.
+
+The planner's GRU steps only at its own decisions, so it cannot count the controller's repeats:
+after a run cut at ``MAX_REPEATS`` it would take the return for an action change (most returns
+are) and turn. Its previous-action input therefore tells a forced return apart (token
+``FORCED + action``), a small addition to the paper's model.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ N_ACTIONS = 4
 STOP = 3
 START = 4  # previous-action token at the start of a path
 MAX_REPEATS = 5
+FORCED = 5  # added to the planner's previous-action token after a forced return (5 repeats)
 N_FRAMES = 5  # frames the reactive navigator sees
 MODELS = ("reactive", "lstm", "reactive-q", "lstm-q", "pacman")
 
@@ -150,7 +156,7 @@ class Pacman(_WithQuestion):
         """Planner of ``hidden`` GRU units; controller MLP of ``hidden`` units."""
         super().__init__(vocab_size, 64)
         self.frame = FrameEmbed(feature_dim)
-        self.action = nn.Embedding(N_ACTIONS + 1, 32)
+        self.action = nn.Embedding(FORCED + N_ACTIONS, 32)  # actions, START, forced returns
         self.planner = nn.GRU(128 + self.q_dim + 32, hidden, batch_first=True)
         self.planner_head = nn.Linear(hidden, N_ACTIONS)
         self.controller = nn.Sequential(
@@ -224,6 +230,9 @@ def pacman_logprobs(
     prev_flat = torch.cat([first_prev[:, None], actions[:, :-1]], dim=1)  # action before step t
     p_frames = torch.gather(frames, 1, idx[..., None].expand(-1, -1, frames.shape[-1]))
     p_prev = torch.gather(prev_flat, 1, idx)
+    for i, h in enumerate(hier):  # a run of 1 + MAX_REPEATS steps ended in a forced return
+        forced = np.flatnonzero(np.diff(h.planner_t) == 1 + MAX_REPEATS) + 1
+        p_prev[i, torch.from_numpy(forced)] += FORCED
     logits, out, _ = model.plan(p_frames, p_prev, q, state)
     logp = logits.log_softmax(-1)
     planner, controller = [], []

@@ -39,11 +39,12 @@ def make_config(cls, preset: str, stage: str, **overrides):
 def same_run(saved: dict, cfg) -> bool:
     """True when a saved config describes the same run as ``cfg`` but for its length.
 
-    A run asked for more epochs than it had resumes from where it stopped.
+    A run asked for more epochs (or RL iterations) than it had resumes from where it stopped.
     """
+    length = ("epochs", "iterations")
     now = asdict(cfg)
-    return {k: v for k, v in saved.items() if k != "epochs"} == {
-        k: v for k, v in now.items() if k != "epochs"
+    return {k: v for k, v in saved.items() if k not in length} == {
+        k: v for k, v in now.items() if k not in length
     }
 
 

@@ -85,8 +85,10 @@ def discounted(rewards: np.ndarray, gamma: float) -> np.ndarray:
 def episode_rewards(e: Episode, cfg: RLConfig) -> np.ndarray:
     """Reward of each of the episode's own actions."""
     d = np.asarray(e.distances, dtype=float)
-    d = np.where(np.isfinite(d), d, np.nanmax(np.where(np.isfinite(d), d, np.nan)))
-    r = cfg.shaping * (d[:-1] - d[1:]) - cfg.step_penalty
+    # No shaping across a step whose distance is unknown (off the grid's free cells).
+    with np.errstate(invalid="ignore"):
+        progress = np.nan_to_num(d[:-1] - d[1:], nan=0.0, posinf=0.0, neginf=0.0)
+    r = cfg.shaping * progress - cfg.step_penalty
     if e.stopped and len(r):
         if cfg.answer_credit == "probability":
             p = np.exp(e.scores - e.scores.max())
@@ -192,8 +194,9 @@ def train_rl(
             loss, returns, mean_g = policy_loss(model, episodes, cfg, state["baseline"])
             opt.zero_grad()
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
+            norm = torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            if torch.isfinite(loss) and torch.isfinite(norm):  # never step into NaN weights
+                opt.step()
             m = cfg.baseline_momentum
             state["baseline"] = m * state["baseline"] + (1 - m) * mean_g
             total = np.array([episode_rewards(e, cfg).sum() for e in episodes])
