@@ -148,7 +148,7 @@ def _navigate(out: Path, data: Path, episodes: int = 3) -> None:
                 )
             ),
         )
-    Console(stderr=True, width=max(console.width, 120)).print(t)
+    Console(stderr=True, width=max(console.width, 160)).print(t)
     d = load_dataset(data)
     by_id = {q["id"]: q for qs in d["questions"].values() for q in qs}
     names = sorted(d["vocab"]["answers"], key=d["vocab"]["answers"].get)
