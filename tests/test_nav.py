@@ -30,10 +30,9 @@ def test_a_long_run_returns_to_the_planner_after_max_repeats():
     # The planner decides at 0, again after MAX_REPEATS repeats, then stops.
     assert h.planner_t.tolist() == [0, MAX_REPEATS + 1, MAX_REPEATS + 3]
     assert h.planner_action.tolist() == [F, F, S]
-    labels = h.controller_label.tolist()
-    assert labels[:MAX_REPEATS] == [1] * MAX_REPEATS and labels[MAX_REPEATS] == 0
-    # Every step after the first is one controller decision.
-    assert len(h.controller_t) == len(acts) - 1
+    # MAX_REPEATS repeats, then the planner takes over without a controller decision.
+    assert h.controller_t.tolist() == [*range(1, MAX_REPEATS + 1), MAX_REPEATS + 2, MAX_REPEATS + 3]
+    assert h.controller_label.tolist() == [1] * MAX_REPEATS + [1, 0]
 
 
 def test_teacher_forced_pacman_agent_takes_the_imitation_decisions():

@@ -53,10 +53,16 @@ class Agent:
         self.sample = sample
         self.gen = torch.Generator().manual_seed(seed)
 
-    def start(self, tokens: torch.Tensor) -> None:
-        """Begin ``len(tokens)`` episodes with these questions (B, L)."""
+    def start(self, tokens: torch.Tensor, first_prev=None) -> None:
+        """Begin ``len(tokens)`` episodes with these questions (B, L).
+
+        ``first_prev``: per episode, the action before its first step (START by default).
+        """
         self.n = len(tokens)
         self.tokens = tokens
+        self.first_prev = (
+            torch.full((self.n,), START) if first_prev is None else torch.as_tensor(first_prev)
+        )
 
     def step(self, idx: np.ndarray, feats: torch.Tensor | None, forced=None) -> np.ndarray:
         """Actions (len(idx),) for episodes ``idx``; with ``forced``, take those instead."""
@@ -83,9 +89,9 @@ class RandomAgent(Agent):
 
     needs_features = False
 
-    def start(self, tokens, seeds=None):
+    def start(self, tokens, first_prev=None, seeds=None):
         """``seeds``: one per episode, so an episode's actions do not depend on its batch."""
-        super().start(tokens)
+        super().start(tokens, first_prev)
         seeds = range(self.n) if seeds is None else seeds
         self.rngs = [np.random.default_rng(s) for s in seeds]
 
@@ -100,9 +106,9 @@ class ReplayAgent(Agent):
 
     needs_features = False
 
-    def start(self, tokens, actions=None):
+    def start(self, tokens, first_prev=None, actions=None):
         """``actions``: per episode, the actions to take from the spawn on."""
-        super().start(tokens)
+        super().start(tokens, first_prev)
         self.plans = [list(a) for a in actions]
         self.t = np.zeros(self.n, dtype=int)
 
@@ -124,9 +130,9 @@ class ReactiveAgent(Agent):
         super().__init__(**kw)
         self.model = model
 
-    def start(self, tokens):
+    def start(self, tokens, first_prev=None):
         """Encode the questions; empty frame memories."""
-        super().start(tokens)
+        super().start(tokens, first_prev)
         with torch.no_grad():
             self.q = self.model.encode_question(tokens, self.n)
         self.memory: list[list[torch.Tensor]] = [[] for _ in range(self.n)]
@@ -151,15 +157,15 @@ class LSTMAgent(Agent):
         super().__init__(**kw)
         self.model = model
 
-    def start(self, tokens):
-        """Encode the questions; zero states, previous action START."""
-        super().start(tokens)
+    def start(self, tokens, first_prev=None):
+        """Encode the questions; zero states; the given previous actions."""
+        super().start(tokens, first_prev)
         with torch.no_grad():
             self.q = self.model.encode_question(tokens, self.n)
         hid = self.model.rnn.hidden_size
         self.h = torch.zeros(1, self.n, hid)
         self.c = torch.zeros(1, self.n, hid)
-        self.prev = torch.full((self.n,), START)
+        self.prev = self.first_prev.clone()
 
     def _act(self, idx, feats, forced):
         t = torch.from_numpy(idx)
@@ -184,13 +190,13 @@ class PacmanAgent(Agent):
         super().__init__(**kw)
         self.model = model
 
-    def start(self, tokens):
+    def start(self, tokens, first_prev=None):
         """Encode the questions; planner state zero; the next decision is the planner's."""
-        super().start(tokens)
+        super().start(tokens, first_prev)
         with torch.no_grad():
             self.q = self.model.encode_question(tokens, self.n)
         self.h = torch.zeros(1, self.n, self.model.planner.hidden_size)
-        self.prev = torch.full((self.n,), START)
+        self.prev = self.first_prev.clone()
         self.action = np.full(self.n, -1)  # the current run's action; -1: the planner decides
         self.repeats = np.zeros(self.n, dtype=int)
         self.forced = torch.zeros(self.n, dtype=torch.long)  # last return forced by the limit
@@ -200,6 +206,10 @@ class PacmanAgent(Agent):
     def _act(self, idx, feats, forced):
         n = len(idx)
         out = np.full(n, -1)
+        # At the repeat limit control goes back to the planner (no controller decision).
+        limit = idx[(self.action[idx] >= 0) & (self.repeats[idx] >= MAX_REPEATS)]
+        self.forced[limit] = 1
+        self.action[limit] = -1
         # Controller: episodes in a run decide whether to repeat its action.
         ctl = np.flatnonzero(self.action[idx] >= 0)
         if len(ctl):
@@ -208,11 +218,9 @@ class PacmanAgent(Agent):
                 feats[ctl], torch.from_numpy(self.action[idx[ctl]]), self.h[0, ep]
             )
             if forced is not None:
-                f = np.asarray(forced)[ctl]
-                label = (f == self.action[idx[ctl]]) & (self.repeats[idx[ctl]] < MAX_REPEATS)
+                label = np.asarray(forced)[ctl] == self.action[idx[ctl]]
             else:
                 label = self._choose(logits).numpy().astype(bool)
-                label &= self.repeats[idx[ctl]] < MAX_REPEATS
             for k, lab in zip(ctl, label, strict=True):
                 i = idx[k]
                 d = self.decisions[i]
@@ -223,7 +231,6 @@ class PacmanAgent(Agent):
                     out[k] = self.action[i]
                     self.repeats[i] += 1
                 else:
-                    self.forced[i] = int(self.repeats[i] >= MAX_REPEATS)
                     self.action[i] = -1
         # Planner: episodes without a run (new, or just handed back) choose the next action.
         plan = np.flatnonzero(out < 0)

@@ -206,6 +206,12 @@ def run_house(job: dict) -> tuple[list[Episode], dict]:
             s = max(0, n - k)
             for row in job["rows"]:
                 eps.append({"q": q, "spawn": sp, "row": row, "s": s})
+    # Warm-up length and the action before it, fixed before any agent starts.
+    for e in eps:
+        looks = e["row"] in _W["models"]
+        e["warmup"] = min(WARMUP, e["s"]) if looks else 0
+        k = e["s"] - e["warmup"] - 1
+        e["first_prev"] = e["q"]["expert"]["actions"][k] if k >= 0 else START
     # One agent per row, over that row's episodes.
     agents, members = {}, {}
     for row in job["rows"]:
@@ -213,9 +219,10 @@ def run_house(job: dict) -> tuple[list[Episode], dict]:
         ag = make_row_agent(row, seed, job.get("sample", False))
         tokens = torch.tensor([encode_question(e["q"]["question"], qv, QUESTION_LENGTH)
                                for e in members[row]])  # fmt: skip
+        first = [e["first_prev"] for e in members[row]]
         if isinstance(ag, RandomAgent):
             ag.start(
-                tokens, seeds=[[seed, hash_id(e["q"]["id"], e["spawn"])] for e in members[row]]
+                tokens, first, [[seed, hash_id(e["q"]["id"], e["spawn"])] for e in members[row]]
             )
         elif isinstance(ag, ReplayAgent):
             plans = []
@@ -224,9 +231,9 @@ def run_house(job: dict) -> tuple[list[Episode], dict]:
                     plans.append(job["replays"].get((e["q"]["id"], e["spawn"], row), []))
                 else:
                     plans.append(e["q"]["expert"]["actions"][e["s"] :])
-            ag.start(tokens, actions=plans)
+            ag.start(tokens, first, actions=plans)
         else:
-            ag.start(tokens)
+            ag.start(tokens, first)
         agents[row] = ag
         for i, e in enumerate(members[row]):
             e["i"] = i
@@ -254,13 +261,6 @@ def run_house(job: dict) -> tuple[list[Episode], dict]:
                 for e, fe, a in zip(sub, f, acts, strict=True):
                     e["frames"].append(fe)
                     e.setdefault("warm_actions", []).append(a)
-    for e in eps:
-        e["warmup"] = len(e["frames"])
-        e["first_prev"] = (
-            e["q"]["expert"]["actions"][e["s"] - e["warmup"] - 1]
-            if e["s"] - e["warmup"] - 1 >= 0
-            else START
-        )
     # Lockstep: every still-running episode takes one action per iteration.
     for _ in range(max_actions):
         active = [e for e in eps if not e["done"]]
@@ -316,7 +316,7 @@ def run_house(job: dict) -> tuple[list[Episode], dict]:
             if record:
                 ag = e["agent"]
                 ep.record = {
-                    "frames": torch.stack(e["frames"]).half() if e["frames"] else None,
+                    "frames": torch.stack(e["frames"]) if e["frames"] else None,
                     "actions": e.get("warm_actions", []) + e["actions"],
                     "first_prev": e["first_prev"],
                     "warmup": e["warmup"],

@@ -59,15 +59,16 @@ def hierarchical_targets(actions, max_repeats: int = MAX_REPEATS) -> Hierarchy:
     """Split flat actions into planner decisions and controller repeat / return labels.
 
     Example: F F F L S (0 0 0 1 3) gives planner steps 0 (F), 3 (L), 4 (S); controller steps
-    1 (repeat), 2 (repeat), 3 (return), 4 (return). A run longer than ``1 + max_repeats``
-    is returned to the planner after ``max_repeats`` repeats, which then chooses again.
+    1 (repeat), 2 (repeat), 3 (return), 4 (return). After ``max_repeats`` repeats control goes
+    back to the planner without a controller decision (the agent cannot repeat again), and the
+    planner chooses on that step.
     """
     actions = [int(a) for a in actions]
     pt, pa, ct, cl, cr = [], [], [], [], []
     repeats = 0
     for t, a in enumerate(actions):
-        if t > 0:
-            same = a == actions[t - 1] and repeats < max_repeats and actions[t - 1] != STOP
+        if t > 0 and repeats < max_repeats:  # at the limit the hand-back is forced, no decision
+            same = a == actions[t - 1] and actions[t - 1] != STOP
             ct.append(t)
             cl.append(1 if same else 0)
             cr.append(len(pt) - 1)

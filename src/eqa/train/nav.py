@@ -169,9 +169,9 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     cnn = run_dir / "cnn.pt"
     if not cnn.exists():
         raise FileNotFoundError(f"{cnn}: train the CNN first (`eqa train cnn --run {run_dir}`)")
-    feats, ids, enc_key = path_features(data_dir, cnn, progress)
     if cfg.max_window > WINDOW - (N_FRAMES - 1):
         raise ValueError(f"max_window must be <= {WINDOW - N_FRAMES + 1}, got {cfg.max_window}")
+    feats, ids, enc_key = path_features(data_dir, cnn, progress)
     train, val = (PathData(dataset, feats, ids, s) for s in ("train", "val"))
     if len(train) == 0 or len(val) == 0:
         raise ValueError("the dataset needs questions in both train and val splits")

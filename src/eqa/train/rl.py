@@ -62,8 +62,6 @@ class RLConfig:
     """Reward per metre of geodesic progress towards the target."""
     step_penalty: float = 0.005
     """Cost of every action."""
-    entropy: float = 0.001
-    """Weight of the entropy bonus of the sampled decisions."""
     baseline_momentum: float = 0.9
     """Moving-average baseline: b <- m b + (1 - m) mean return."""
     promote_reward: float = 0.45
@@ -104,7 +102,7 @@ def reinforce_loss(logp: torch.Tensor, advantage: torch.Tensor) -> torch.Tensor:
 
 
 def policy_loss(model, episodes: list[Episode], cfg: RLConfig, baseline: float):
-    """REINFORCE loss (with entropy bonus) over the episodes' own decisions, and their returns."""
+    """REINFORCE loss over the episodes' own decisions, their returns and mean return."""
     recs = [e.record for e in episodes]
     tmax = max(len(r["actions"]) for r in recs)
     d = recs[0]["frames"].shape[-1]
@@ -129,13 +127,15 @@ def policy_loss(model, episodes: list[Episode], cfg: RLConfig, baseline: float):
                 logps.append(lps[torch.from_numpy(own)])
                 advs.append(torch.from_numpy(g[times[own] - w] - baseline).float())
     logp, adv = torch.cat(logps), torch.cat(advs)
-    loss = reinforce_loss(logp, adv) - cfg.entropy * (-logp).mean()
+    loss = reinforce_loss(logp, adv)
     return loss, np.asarray(returns), float(adv.mean() + baseline)
 
 
 def sample_jobs(dataset: dict, cfg: RLConfig, rng: np.random.Generator, level: int) -> list[dict]:
     """One iteration's rollouts: ``houses`` train houses, ``questions`` questions each."""
     houses = [h for h in dataset["splits"]["train"] if dataset["questions"].get(h)]
+    if not houses:
+        raise ValueError("the dataset has no train questions to fine-tune on")
     jobs = []
     for hid in rng.choice(houses, size=min(cfg.houses, len(houses)), replace=False):
         qs = dataset["questions"][hid]
@@ -184,11 +184,15 @@ def train_rl(
         for it in range(state["iteration"], cfg.iterations):
             jobs = sample_jobs(dataset, cfg, rng, state["level"])
             weights = {ROW: {k: v.detach().clone() for k, v in model.state_dict().items()}}
-            for j in jobs:
-                j.update(sample=True, record=True, seed=cfg.seed * 100_003 + it)
-            bundles = [{"weights": weights, "jobs": jobs[w :: pool.workers]}
-                       for w in range(min(pool.workers, len(jobs)))]  # fmt: skip
-            episodes = [e for res in pool.imap(run_bundle, bundles) for eps, _ in res for e in eps]
+            for k, j in enumerate(jobs):  # a sampling seed per job (house and spawn)
+                j.update(sample=True, record=True, seed=(cfg.seed * 100_003 + it) * 1_000 + k)
+            n_b = min(pool.workers, len(jobs))
+            bundles = [{"weights": weights, "jobs": jobs[w::n_b]} for w in range(n_b)]
+            done = [None] * len(jobs)
+            for w, res in enumerate(pool.imap(run_bundle, bundles)):
+                for k, (eps, _) in zip(range(w, len(jobs), n_b), res, strict=True):
+                    done[k] = eps
+            episodes = [e for eps in done for e in eps]  # in job order, whatever the workers
             episodes = [e for e in episodes if e.record["frames"] is not None]
             steps += sum(len(e.actions) for e in episodes)
             loss, returns, mean_g = policy_loss(model, episodes, cfg, state["baseline"])
