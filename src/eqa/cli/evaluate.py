@@ -107,6 +107,7 @@ def nav(
 def print_nav_table(result: dict) -> None:
     """The paper's layout on the console, ours beside the paper's numbers."""
     from eqa.evaluate.nav import PAPER, SPAWNS
+    from eqa.evaluate.nav import format_cell as fmt
 
     cols = (("d_T", "d_T", False), ("d_delta", "d_Δ", False), ("d_min", "d_min", False),
             ("r_T", "%r_T", True), ("r_e", "%r_e", True), ("stop", "%stop", True),
@@ -118,11 +119,6 @@ def print_nav_table(result: dict) -> None:
     t.add_column("row")
     for _, name, _ in cols:
         t.add_column(name, justify="right")
-
-    def fmt(v, pct):
-        if v is None or v != v:
-            return "-"
-        return f"{100 * v:.0f}%" if pct else f"{v:.2f}"
 
     for row, cells in result["rows"].items():
         t.add_row(row, *(" / ".join(fmt(cells[s][k] if s in cells else None, p) for s in SPAWNS)

@@ -181,12 +181,10 @@ def run_house(job: dict) -> tuple[list[Episode], dict]:
 
     ``job``: ``house``, ``questions`` (ids), ``spawns`` (names like "T10" or integers k),
     ``rows``, optional ``seed``, ``sample`` (draw actions), ``record`` (keep features and
-    decisions for RL), ``max_actions``, ``weights`` ({row: state_dict} to load first),
-    ``replays`` ({(question, spawn, row): actions} for HumanNav).
+    decisions for RL), ``max_actions``, ``replays`` ({(question, spawn, row): actions}, for
+    HumanNav).
     """
     ds = _W["dataset"]
-    for row, state in job.get("weights", {}).items():
-        _W["models"][row].load_state_dict(state)
     hid = job["house"]
     house, grid, collider, mesh = _house(hid)
     _W["renderer"].load(mesh)

@@ -226,7 +226,8 @@ def eval_nav(
     return out
 
 
-def _fmt(v, pct: bool) -> str:
+def format_cell(v, pct: bool) -> str:
+    """A table value: percent for shares, two decimals otherwise, "-" when missing."""
     if v is None or (isinstance(v, float) and not np.isfinite(v)):
         return "-"
     return f"{100 * v:.0f}%" if pct else f"{v:.2f}"
@@ -253,7 +254,7 @@ def markdown_table(result: dict[str, Any], with_paper: bool = True) -> str:
                     continue
                 vals = {c: list(PAPER[row].get(c, (None,) * 3)) for c in cols}
                 label = f"*{row} (paper)*"
-            parts = [" / ".join(_fmt(v, c in pct) for v in vals[c]) for c in cols]
+            parts = [" / ".join(format_cell(v, c in pct) for v in vals[c]) for c in cols]
             lines.append(f"| {label} | " + " | ".join(parts) + " |")
     return "\n".join(lines)
 
