@@ -129,7 +129,7 @@ def print_nav_table(result: dict) -> None:
                 *(f"[dim]{' / '.join(fmt(v, p) for v in PAPER[row].get(k, (None,) * 3))}[/dim]"
                   for k, _, p in cols),
             )  # fmt: skip
-    wide = Console(stderr=True, width=max(console.width, 160))
+    wide = Console(stderr=True, width=max(console.width, 200))
     wide.print(t)
     for note in result.get("notes", []):
         console.print(note)
