@@ -122,19 +122,27 @@ class ReplayAgent(Agent):
         return out
 
 
-class ReactiveAgent(Agent):
-    """Reactive / Reactive+Q: acts on the last 5 frames it saw (warm-up frames included)."""
+class LearnedAgent(Agent):
+    """An agent driving a trained navigator; ``start`` encodes the questions once."""
 
-    def __init__(self, model: ReactiveNav, **kw):
-        """A trained :class:`ReactiveNav`."""
+    def __init__(self, model: torch.nn.Module, **kw):
+        """A trained navigator (its ``encode_question`` gives the question vectors)."""
         super().__init__(**kw)
         self.model = model
 
     def start(self, tokens, first_prev=None):
-        """Encode the questions; empty frame memories."""
+        """Begin the episodes and encode their questions."""
         super().start(tokens, first_prev)
         with torch.no_grad():
             self.q = self.model.encode_question(tokens, self.n)
+
+
+class ReactiveAgent(LearnedAgent):
+    """Reactive / Reactive+Q: acts on the last 5 frames it saw (warm-up frames included)."""
+
+    def start(self, tokens, first_prev=None):
+        """Encode the questions; empty frame memories."""
+        super().start(tokens, first_prev)
         self.memory: list[list[torch.Tensor]] = [[] for _ in range(self.n)]
 
     def _act(self, idx, feats, forced):
@@ -149,19 +157,12 @@ class ReactiveAgent(Agent):
         return self._choose(self.model(torch.stack(stacks), self.q[idx])).numpy()
 
 
-class LSTMAgent(Agent):
+class LSTMAgent(LearnedAgent):
     """LSTM / LSTM+Q: one recurrent step per action, fed the previous action."""
-
-    def __init__(self, model: LSTMNav, **kw):
-        """A trained :class:`LSTMNav`."""
-        super().__init__(**kw)
-        self.model = model
 
     def start(self, tokens, first_prev=None):
         """Encode the questions; zero states; the given previous actions."""
         super().start(tokens, first_prev)
-        with torch.no_grad():
-            self.q = self.model.encode_question(tokens, self.n)
         hid = self.model.rnn.hidden_size
         self.h = torch.zeros(1, self.n, hid)
         self.c = torch.zeros(1, self.n, hid)
@@ -182,19 +183,12 @@ class LSTMAgent(Agent):
         return a.numpy()
 
 
-class PacmanAgent(Agent):
+class PacmanAgent(LearnedAgent):
     """PACMAN: the planner picks an action, the controller repeats it or hands back control."""
-
-    def __init__(self, model: Pacman, **kw):
-        """A trained :class:`Pacman`."""
-        super().__init__(**kw)
-        self.model = model
 
     def start(self, tokens, first_prev=None):
         """Encode the questions; planner state zero; the next decision is the planner's."""
         super().start(tokens, first_prev)
-        with torch.no_grad():
-            self.q = self.model.encode_question(tokens, self.n)
         self.h = torch.zeros(1, self.n, self.model.planner.hidden_size)
         self.prev = self.first_prev.clone()
         self.action = np.full(self.n, -1)  # the current run's action; -1: the planner decides
