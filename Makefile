@@ -18,9 +18,13 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/eqa demo
 
+# ruff for style; import-linter for the layers contract in pyproject.toml (function-level
+# imports included): no stage imports a stage above it; mypy for the dataset's typed records.
 lint: $(STAMP)
 	$(BIN)/ruff check src tests
 	$(BIN)/ruff format --check src tests
+	$(BIN)/lint-imports
+	$(BIN)/mypy
 
 test: lint
 	$(BIN)/python -m pytest

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from eqa.evaluate.answers import answer_metrics, bootstrap_ci, ranks
 from eqa.house.catalog import SEMANTIC_NAMES
+from eqa.metrics import answer_metrics, bootstrap_ci, ranks
+from eqa.models.checkpoint import load_checkpoint, save_checkpoint
 from eqa.models.cnn import OUTPUT_STRIDE, Encoder, MultitaskCNN
 from eqa.models.vqa import BlindModel, QuestionEncoder, VQAModel
-from eqa.train.common import load_checkpoint, save_checkpoint, seed_everything
+from eqa.train.common import seed_everything
 from eqa.train.vqa import VQAConfig
 
 

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from eqa.evaluate.agents import PacmanAgent
-from eqa.evaluate.episodes import Episode, distance_at, target_region
 from eqa.evaluate.nav import episode_metrics
 from eqa.models.nav import FORCED, MAX_REPEATS, Pacman, hierarchical_targets, pacman_logprobs
+from eqa.rollout.agents import PacmanAgent
+from eqa.rollout.episodes import Episode, distance_at, question_region
 from eqa.train.rl import RLConfig, discounted, episode_rewards, reinforce_loss
 
 F, L, R, S = 0, 1, 2, 3
@@ -116,7 +116,7 @@ def test_the_expert_end_pose_is_inside_the_target_region(tiny):
     house = load_house(house_path(tiny, d, hid))
     grid = OccupancyGrid(house)
     for q in d["questions"][hid]:
-        field = grid.distance_to(target_region(grid, house, q))
+        field = grid.distance_to(question_region(grid, house, q))
         x, y, _ = q["expert"]["poses"][-1]
         assert distance_at(field, grid, x, y) == 0.0
         x0, y0, _ = q["expert"]["poses"][0]

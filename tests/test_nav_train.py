@@ -7,8 +7,8 @@ from typer.testing import CliRunner
 
 from eqa.cli.main import app
 from eqa.evaluate.nav import METRICS, SPAWNS
+from eqa.models.checkpoint import load_checkpoint
 from eqa.models.nav import MODELS
-from eqa.train.common import load_checkpoint
 
 runner = CliRunner()
 

@@ -5,7 +5,7 @@ import json
 from typer.testing import CliRunner
 
 from eqa.cli.main import app
-from eqa.train.common import load_checkpoint
+from eqa.models.checkpoint import load_checkpoint
 
 runner = CliRunner()
 

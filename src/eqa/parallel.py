@@ -1,16 +1,32 @@
-"""Work spread over worker processes (one per core), each with its own renderer and models.
+"""Work spread over worker processes (one per core), each holding one worker object.
+
+A worker is an ordinary object whose constructor loads everything a process needs (a renderer,
+models, the dataset) and whose methods run jobs. :class:`WorkerPool` builds one per process with
+the same keyword arguments and calls a method of it for each job::
+
+    with WorkerPool(2, RolloutWorker, data_dir=d, cnn_ckpt=c, ...) as pool:
+        for result in pool.imap(RolloutWorker.run_house, jobs):
+            ...
 
 Rendering holds an EGL context per process, and PyTorch runs one thread per worker, so two
-workers keep both cores of a small machine busy. ``workers=1`` runs everything in this process
-(for tests and debugging); results come back in job order either way.
+workers keep both cores of a small machine busy. ``workers=1`` builds the worker in this process
+and runs everything here (for tests and debugging); results come back in job order either way.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Callable, Iterable, Iterator
-from typing import Any
+from typing import Any, Generic, TypeVar
+
+W = TypeVar("W")
+J = TypeVar("J")
+R = TypeVar("R")
+
+# The one worker object of a worker process (set by the pool's initializer in that process).
+_worker: Any = None
 
 
 def default_workers() -> int:
@@ -22,31 +38,40 @@ def default_workers() -> int:
     return max(1, min(8, n))
 
 
-def _init(initializer, initargs):
+def _start(factory: Callable[..., Any], kwargs: dict[str, Any]) -> None:
     import torch
 
+    global _worker
+    # The parent handles Ctrl-C and terminates the pool; workers must not print tracebacks.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(1)
-    initializer(*initargs)
+    _worker = factory(**kwargs)
 
 
-class WorkerPool:
-    """Processes set up once by ``initializer(*initargs)``, reused for many batches of jobs."""
+def _call(task: tuple[Callable[[Any, Any], Any], Any]) -> Any:
+    method, job = task
+    return method(_worker, job)
 
-    def __init__(self, workers: int, initializer: Callable[..., None], initargs: tuple = ()):
-        """``workers`` <= 1: no processes, jobs run here (after one call of the initializer)."""
+
+class WorkerPool(Generic[W]):
+    """``workers`` processes, each with its own ``factory(**kwargs)``, reused for many jobs."""
+
+    def __init__(self, workers: int, factory: Callable[..., W], **kwargs: Any):
+        """``workers`` <= 1: no processes; one worker is built here and jobs run here."""
         self.workers = max(1, workers)
+        self.local: W | None = None
+        self.pool = None
         if self.workers == 1:
-            initializer(*initargs)
-            self.pool = None
+            self.local = factory(**kwargs)
         else:
             ctx = mp.get_context("spawn")
-            self.pool = ctx.Pool(self.workers, initializer=_init, initargs=(initializer, initargs))
+            self.pool = ctx.Pool(self.workers, initializer=_start, initargs=(factory, kwargs))
 
-    def imap(self, fn: Callable[[Any], Any], jobs: Iterable[Any]) -> Iterator[Any]:
-        """``fn(job)`` for every job, in order."""
+    def imap(self, method: Callable[[W, J], R], jobs: Iterable[J]) -> Iterator[R]:
+        """``method(worker, job)`` for every job, results in job order."""
         if self.pool is None:
-            return map(fn, jobs)
-        return self.pool.imap(fn, list(jobs), chunksize=1)
+            return (method(self.local, j) for j in jobs)
+        return self.pool.imap(_call, [(method, j) for j in jobs], chunksize=1)
 
     def close(self) -> None:
         """Stop the processes."""
@@ -54,8 +79,9 @@ class WorkerPool:
             self.pool.terminate()
             self.pool.join()
             self.pool = None
+        self.local = None
 
-    def __enter__(self) -> WorkerPool:
+    def __enter__(self) -> WorkerPool[W]:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -63,13 +89,13 @@ class WorkerPool:
 
 
 def imap(
-    fn: Callable[[Any], Any],
-    jobs: Iterable[Any],
+    method: Callable[[W, J], R],
+    jobs: Iterable[J],
     workers: int,
-    initializer: Callable[..., None],
-    initargs: tuple = (),
-) -> Iterator[Any]:
-    """``fn(job)`` for every job, in order, in ``workers`` processes set up by ``initializer``."""
+    factory: Callable[..., W],
+    **kwargs: Any,
+) -> Iterator[R]:
+    """``method(worker, job)`` for every job, in order, over at most ``workers`` processes."""
     jobs = list(jobs)
-    with WorkerPool(min(workers, max(1, len(jobs))), initializer, initargs) as pool:
-        yield from pool.imap(fn, jobs)
+    with WorkerPool(min(workers, max(1, len(jobs))), factory, **kwargs) as pool:
+        yield from pool.imap(method, jobs)

@@ -15,7 +15,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from eqa.house.model import atomic_write_text
+from eqa.fileio import atomic_write_text
 from eqa.models.nav import MODELS
 from eqa.progress import silent
 

@@ -21,9 +21,6 @@ app.add_typer(evaluate.app, name="eval")
 app.add_typer(bench.app, name="bench")
 app.command(name="demo")(demo.demo)
 
-if __name__ == "__main__":
-    app()
-
 
 @app.command()
 def reproduce(
@@ -52,3 +49,7 @@ def reproduce(
         return
     print_nav_table(result)
     console.print(f"table: {out}/table.md, {out}/table.json; configs: {out}/configs.json")
+
+
+if __name__ == "__main__":
+    app()

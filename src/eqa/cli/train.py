@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -11,6 +13,24 @@ from eqa.cli.common import console, emit_json, fail, progress_bar
 app = typer.Typer(
     help="Train the paper's models (presets: tiny, cpu, paper).", no_args_is_help=True
 )
+
+
+def _train(
+    config: Callable[[], Any],
+    train: Callable[[Any], dict],
+    as_json: bool,
+    summary: Callable[[dict], str],
+) -> None:
+    """Build the stage's config, train, print the metrics; errors become one clear line."""
+    from eqa.data.format import DatasetFormatError
+
+    try:
+        m = train(config())
+    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
+        raise fail(str(e)) from None
+    if as_json:
+        emit_json(m)
+    console.print(summary(m))
 
 
 @app.command()
@@ -25,20 +45,18 @@ def cnn(
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """Multitask pretraining (segmentation, depth, RGB); writes RUN/cnn.pt and a picture."""
-    from eqa.data.format import DatasetFormatError
     from eqa.train.cnn import CNNConfig, train_cnn
     from eqa.train.common import make_config
 
-    try:
-        cfg = make_config(CNNConfig, preset, "cnn", seed=seed, epochs=epochs)
-        m = train_cnn(cfg, data, run, progress=progress_bar)
-    except (ValueError, DatasetFormatError) as e:
-        raise fail(str(e)) from None
-    if as_json:
-        emit_json(m)
-    console.print(
-        f"val: segmentation mIoU {m['seg_miou']:.3f}, depth error {m['depth_abs_error_m']:.3f} m, "
-        f"RGB error {m['rgb_abs_error']:.3f}; {run}/cnn.pt, {run}/cnn_predictions.png"
+    _train(
+        lambda: make_config(CNNConfig, preset, "cnn", seed=seed, epochs=epochs),
+        lambda cfg: train_cnn(cfg, data, run, progress=progress_bar),
+        as_json,
+        lambda m: (
+            f"val: segmentation mIoU {m['seg_miou']:.3f}, depth error "
+            f"{m['depth_abs_error_m']:.3f} m, RGB error {m['rgb_abs_error']:.3f}; "
+            f"{run}/cnn.pt, {run}/cnn_predictions.png"
+        ),
     )
 
 
@@ -56,18 +74,21 @@ def vqa(
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """Train the VQA model on the last 5 expert frames (or the blind model); RUN/{vqa,blind}.pt."""
-    from eqa.data.format import DatasetFormatError
     from eqa.train.common import make_config
     from eqa.train.vqa import VQAConfig, train_vqa
 
-    try:
-        cfg = make_config(VQAConfig, preset, "vqa", seed=seed, model=model, epochs=epochs)
-        m = train_vqa(cfg, data, cnn_ckpt or run / "cnn.pt", run, progress=progress_bar)
-    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
-        raise fail(str(e)) from None
-    if as_json:
-        emit_json(m)
-    console.print(f"{model}: val accuracy {100 * m['val_accuracy']:.1f}%; {run}/{model}.pt")
+    _train(
+        lambda: make_config(VQAConfig, preset, "vqa", seed=seed, model=model, epochs=epochs),
+        lambda cfg: train_vqa(cfg, data, cnn_ckpt or run / "cnn.pt", run, progress=progress_bar),
+        as_json,
+        lambda m: (
+            f"{model}: "
+            + ", ".join(
+                f"{k.replace('_', ' ')} {v:.3f}" for k, v in m.items() if k.startswith("val_")
+            )
+            + f"; {run}/{model}.pt"
+        ),
+    )
 
 
 @app.command()
@@ -83,20 +104,17 @@ def nav(
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """Imitation learning of a navigator on the expert paths; writes RUN/nav_MODEL.pt."""
-    from eqa.data.format import DatasetFormatError
     from eqa.train.common import make_config
     from eqa.train.nav import NavConfig, train_nav
 
-    try:
-        cfg = make_config(NavConfig, preset, "nav", seed=seed, model=model, epochs=epochs)
-        m = train_nav(cfg, data, run, progress=progress_bar)
-    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
-        raise fail(str(e)) from None
-    if as_json:
-        emit_json(m)
-    console.print(
-        f"{model}: val loss {m['val_loss']:.3f}, action accuracy {100 * m['val_accuracy']:.1f}%; "
-        f"{run}/nav_{model}.pt"
+    _train(
+        lambda: make_config(NavConfig, preset, "nav", seed=seed, model=model, epochs=epochs),
+        lambda cfg: train_nav(cfg, data, run, progress=progress_bar),
+        as_json,
+        lambda m: (
+            f"{model}: val loss {m['val_loss']:.3f}, action accuracy "
+            f"{100 * m['val_accuracy']:.1f}%; {run}/nav_{model}.pt"
+        ),
     )
 
 
@@ -113,18 +131,16 @@ def rl(
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """REINFORCE fine-tuning of PACMAN with live rollouts; writes RUN/nav_pacman-rl.pt."""
-    from eqa.data.format import DatasetFormatError
     from eqa.train.common import make_config
     from eqa.train.rl import RLConfig, train_rl
 
-    try:
-        cfg = make_config(RLConfig, preset, "rl", seed=seed, iterations=iterations)
-        m = train_rl(cfg, data, run, workers=workers, progress=progress_bar)
-    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
-        raise fail(str(e)) from None
-    if as_json:
-        emit_json(m)
-    console.print(
-        f"PACMAN-RL+Q: {m['iterations']} iterations, curriculum at T-{m['curriculum_level']}, "
-        f"moving-average reward {m['moving_average_reward']:.3f}; {run}/nav_pacman-rl.pt"
+    _train(
+        lambda: make_config(RLConfig, preset, "rl", seed=seed, iterations=iterations),
+        lambda cfg: train_rl(cfg, data, run, workers=workers, progress=progress_bar),
+        as_json,
+        lambda m: (
+            f"PACMAN-RL+Q: {m['iterations']} iterations, curriculum at "
+            f"T-{m['curriculum_level']}, moving-average reward {m['moving_average_reward']:.3f}; "
+            f"{run}/nav_pacman-rl.pt"
+        ),
     )

@@ -9,7 +9,6 @@ processes (one renderer per worker).
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 from collections import Counter
 from collections.abc import Callable
@@ -20,10 +19,15 @@ import numpy as np
 
 from eqa.data.config import DatasetConfig
 from eqa.data.format import assemble, save_dataset
+from eqa.expert.paths import house_experts
+from eqa.expert.viewpoint import VIEW_SIZE
+from eqa.fileio import atomic_write_text
 from eqa.house.generate import house_filename, write_houses
-from eqa.house.model import atomic_write_text, load_house
+from eqa.house.model import load_house
+from eqa.parallel import imap
 from eqa.progress import silent
 from eqa.questions.engine import Question, entropy_filter, house_questions
+from eqa.sim.render import Renderer
 
 
 def _read_cache(path: Path, fingerprint: str) -> dict | None:
@@ -80,22 +84,12 @@ def build_dataset(
     removed["per-house cap"] += len(kept) - sum(len(v) for v in selected.values())
 
     # 3. Expert targets and paths per house, in worker processes.
-    jobs = [
-        (str(p), [q.to_dict() for q in selected.get(p.stem, [])], cfg, fp, str(out)) for p in paths
-    ]
+    jobs = [(str(p), [q.to_dict() for q in selected.get(p.stem, [])]) for p in paths]
     experts: dict[str, dict] = {}
     with bar("expert paths", len(jobs)) as advance:
-        if workers <= 1:
-            for job in jobs:
-                hid, res = _expert_job(job)
-                experts[hid] = res
-                advance(1)
-        else:
-            ctx = multiprocessing.get_context("spawn")
-            with ctx.Pool(workers) as pool:
-                for hid, res in pool.imap_unordered(_expert_job, jobs):
-                    experts[hid] = res
-                    advance(1)
+        for hid, res in imap(ExpertWorker.house, jobs, workers, ExpertWorker, cfg=cfg, out=out):
+            experts[hid] = res
+            advance(1)
     for res in experts.values():
         removed.update(r["dropped"] for r in res.values() if "dropped" in r)
 
@@ -123,31 +117,25 @@ def _sample_per_house(questions: list[Question], cfg: DatasetConfig) -> dict[str
 
 # -- the expert stage, run in worker processes --------------------------------------------------
 
-_RENDERER = None
 
+class ExpertWorker:
+    """Targets and expert paths of whole houses, with one renderer for the best views."""
 
-def _renderer():
-    global _RENDERER
-    if _RENDERER is None:
-        from eqa.expert.viewpoint import VIEW_SIZE
-        from eqa.sim.render import Renderer
+    def __init__(self, cfg: DatasetConfig, out: str | os.PathLike):
+        """Work for the build of ``cfg`` into ``out`` (its per-house caches live there)."""
+        self.cfg, self.fingerprint, self.out = cfg, cfg.fingerprint(), Path(out)
+        self.renderer = Renderer(VIEW_SIZE)
 
-        _RENDERER = Renderer(VIEW_SIZE)
-    return _RENDERER
-
-
-def _expert_job(job) -> tuple[str, dict]:
-    """Targets and expert paths for one house's selected questions (cached per house)."""
-    from eqa.expert.paths import house_experts
-
-    path, questions, cfg, fp, out = job
-    path = Path(path)
-    key = f"{fp}:" + ",".join(q["id"] for q in questions)
-    cache = Path(out) / "work" / "expert" / path.name
-    d = _read_cache(cache, key)
-    if d is None:
-        house = load_house(path)
-        results = house_experts(house, [Question(**q) for q in questions], cfg, _renderer())
-        d = {"fingerprint": key, "results": results}
-        atomic_write_text(cache, json.dumps(d))
-    return path.stem, d["results"]
+    def house(self, job: tuple[str, list[dict]]) -> tuple[str, dict]:
+        """Targets and paths for one house's selected questions (cached per house)."""
+        path, questions = Path(job[0]), job[1]
+        key = f"{self.fingerprint}:" + ",".join(q["id"] for q in questions)
+        cache = self.out / "work" / "expert" / path.name
+        d = _read_cache(cache, key)
+        if d is None:
+            house = load_house(path)
+            qs = [Question(**q) for q in questions]
+            results = house_experts(house, qs, self.cfg, self.renderer)
+            d = {"fingerprint": key, "results": results}
+            atomic_write_text(cache, json.dumps(d))
+        return path.stem, d["results"]

@@ -21,10 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from eqa.data.format import house_path
+from eqa.data.format import DatasetRecord, house_path
+from eqa.fileio import atomic_write_text
 from eqa.house.grid import OccupancyGrid
 from eqa.house.mesh import house_mesh
-from eqa.house.model import atomic_write_text, load_house
+from eqa.house.model import load_house
+from eqa.models.checkpoint import load_encoder, state_fingerprint
+from eqa.models.cnn import Encoder
+from eqa.progress import silent
 from eqa.sim.agent import N_HEADINGS
 from eqa.sim.render import Renderer
 
@@ -51,7 +55,7 @@ def _meta(folder: Path, key: dict) -> tuple[dict, bool]:
 
 
 def frame_poses(
-    folder, dataset: dict, split: str, n: int, seed: int
+    folder, dataset: DatasetRecord, split: str, n: int, seed: int
 ) -> list[tuple[str, float, float, int]]:
     """``n`` random free (house, x, y, heading) in the split's houses, evenly spread."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
@@ -71,7 +75,7 @@ def frame_poses(
 
 def build_frames(
     data_dir,
-    dataset: dict,
+    dataset: DatasetRecord,
     split: str,
     n: int,
     size: int,
@@ -136,7 +140,7 @@ def question_frames(poses: list, n: int = N_FRAMES) -> list:
 
 def build_features(
     data_dir,
-    dataset: dict,
+    dataset: DatasetRecord,
     encoder,
     size: int,
     out,
@@ -145,8 +149,6 @@ def build_features(
 ) -> tuple[np.ndarray, list[str]]:
     """Features of the last 5 expert frames of every question (resumable); (Q, 5, D), ids."""
     import torch
-
-    from eqa.models.cnn import Encoder
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -184,3 +186,22 @@ def build_features(
                 if progress:
                     progress(stop - start)
     return feats, ids
+
+
+def question_features(data_dir, dataset: DatasetRecord, cnn_ckpt, progress=None):
+    """The cached (or freshly computed) features of every question, their ids and encoder key.
+
+    Features (Q, 5, D) as a float32 tensor, in the order of ``ids``; the cache lives in
+    ``DATA/cache/features_KEY`` where KEY is the encoder's weight fingerprint.
+    """
+    import torch
+
+    encoder, ck = load_encoder(cnn_ckpt)
+    key = state_fingerprint(encoder.state_dict())
+    size = ck["config"]["size"]
+    n = sum(len(v) for v in dataset["questions"].values())
+    with (progress or silent)("features of expert frames", n) as adv:
+        feats, ids = build_features(
+            data_dir, dataset, encoder, size, Path(data_dir) / "cache" / f"features_{key}", key, adv
+        )
+    return torch.from_numpy(np.asarray(feats)), ids, key

@@ -13,20 +13,85 @@ import hashlib
 import json
 import os
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import Any, NotRequired, TypedDict, cast
 
 import numpy as np
 
+from eqa.fileio import atomic_write_text
 from eqa.house.generate import GENERATOR_VERSION, house_filename
-from eqa.house.model import House, atomic_write_text
+from eqa.house.model import House
 from eqa.questions.engine import Question
-from eqa.questions.vocab import answer_vocab, question_vocab
+from eqa.questions.vocab import answer_vocab, question_tokens, question_vocab
 
 FORMAT_NAME = "eqa-dataset"
 FORMAT_VERSION = 1
 SPLITS = ("train", "val", "test")
+
+
+Pose = list[float]  # [x, y, heading index]: yaw = 9 degrees x heading, from +x
+
+
+class TargetRecord(TypedDict):
+    """``question["target"]``: what the question is about and the expert's best view of it."""
+
+    object: int | None  # object id, None for a question about a room
+    room: int  # room id (the object's room for object questions)
+    also: int | None  # preposition questions: the answer object the view also shows
+    pose: Pose  # the best view, where the expert path ends
+    visible_share: float  # share of the semantic frame the object covers from there
+
+
+class ExpertRecord(TypedDict):
+    """``question["expert"]``: the shortest action sequence to the best view."""
+
+    actions: list[int]  # 0 forward, 1 left, 2 right, 3 stop (the last one)
+    poses: list[Pose]  # len(actions) + 1: before each action, then the end
+    geodesic_m: float  # geodesic distance from the source to the target view
+    spawns: dict[str, int]  # "T10" -> index into poses, 10 actions before the end
+
+
+class BoxRecord(TypedDict):
+    """One entry of ``question["bbox"]`` (as in the EQA v1 release)."""
+
+    type: str  # "object" or "room"
+    name: str  # category or room type
+    id: int
+    box: list[float]  # object: [x0, y0, z0, x1, y1, z1]; room: [x0, y0, x1, y1]
+
+
+class QuestionRecord(TypedDict):
+    """One question of ``dataset["questions"][house]``."""
+
+    id: str  # "s0_00000/007"
+    house: str
+    type: str  # location, color, color_room, preposition, ...
+    template: int
+    question: str
+    answer: str  # multi-word answers use "_"
+    program: list[dict[str, Any]]  # functional program: [{"op", "inputs", "args"}, ...]
+    bbox: list[BoxRecord]
+    target: TargetRecord
+    expert: ExpertRecord
+
+
+class DatasetRecord(TypedDict):
+    """``dataset.json`` as :func:`load_dataset` returns it (see docs/FORMATS.md)."""
+
+    format: str
+    version: int
+    config: dict[str, Any]  # eqa.data.config.DatasetConfig as a dict
+    generator_version: int
+    houses_dir: str
+    house_sha256: dict[str, str]
+    splits: dict[str, list[str]]  # train / val / test -> house ids
+    vocab: dict[str, dict[str, int]]  # "questions" and "answers": token / answer -> id
+    filters: dict[str, int]  # questions each filter removed
+    summary: dict[str, Any]
+    questions: dict[str, list[QuestionRecord]]  # by house id
+    fingerprint: NotRequired[str]  # added by load_dataset: a hash of the file's bytes
 
 
 class DatasetFormatError(ValueError):
@@ -77,7 +142,7 @@ def assemble(cfg, houses: list[House], selected, experts, removed: dict[str, int
                 d.pop(k)
             out.append(d)
         questions[hid] = out
-    dataset = {
+    dataset: dict[str, Any] = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
         "config": asdict(cfg),
@@ -93,7 +158,7 @@ def assemble(cfg, houses: list[House], selected, experts, removed: dict[str, int
     return dataset
 
 
-def summarise(dataset: dict) -> dict[str, Any]:
+def summarise(dataset: Mapping[str, Any]) -> dict[str, Any]:
     """Counts per split and type (the numbers of the paper's Figure 2 table)."""
     out: dict[str, Any] = {"splits": {}}
     all_q = [q for qs in dataset["questions"].values() for q in qs]
@@ -109,12 +174,12 @@ def summarise(dataset: dict) -> dict[str, Any]:
     return out
 
 
-def save_dataset(dataset: dict, path: str | os.PathLike) -> None:
+def save_dataset(dataset: DatasetRecord, path: str | os.PathLike) -> None:
     """Write the dataset atomically."""
     atomic_write_text(path, json.dumps(dataset, separators=(",", ":")) + "\n")
 
 
-def load_dataset(folder: str | os.PathLike, check_houses: bool = True) -> dict:
+def load_dataset(folder: str | os.PathLike, check_houses: bool = True) -> DatasetRecord:
     """Read and validate ``folder/dataset.json`` (and, by default, its houses' digests).
 
     The returned dict gains ``fingerprint``: a hash of the file, which caches and checkpoints
@@ -164,8 +229,8 @@ def load_dataset(folder: str | os.PathLike, check_houses: bool = True) -> dict:
                 raise DatasetFormatError(
                     f"{path}: answer {q['answer']!r} of {q['id']} not in vocab"
                 )
-            e = q["expert"]
-            if len(e["poses"]) != len(e["actions"]) + 1:
+            ex = q["expert"]
+            if len(ex["poses"]) != len(ex["actions"]) + 1:
                 raise DatasetFormatError(f"{path}: {q['id']}: poses and actions do not match")
     d["fingerprint"] = hashlib.sha256(raw).hexdigest()[:16]
     if check_houses:
@@ -179,11 +244,29 @@ def load_dataset(folder: str | os.PathLike, check_houses: bool = True) -> dict:
                     f"{path}: house {hpath.name} differs from the one the dataset was built on "
                     f"(seed {seed}); {fix}"
                 )
-    return d
+    return cast(DatasetRecord, d)
 
 
-def house_path(folder: str | os.PathLike, dataset: dict, house_id: str) -> Path:
+def house_path(folder: str | os.PathLike, dataset: DatasetRecord, house_id: str) -> Path:
     """Path of a dataset's house file."""
     seed = dataset["config"]["seed"]
     index = int(house_id.rsplit("_", 1)[1])
     return Path(folder) / dataset.get("houses_dir", "houses") / house_filename(seed, index)
+
+
+def question_table(dataset: DatasetRecord, ids: list[str]) -> dict[str, Any]:
+    """Token ids, answer ids, types, splits and texts of the questions, in the order of ``ids``.
+
+    ``tokens`` is (N, QUESTION_LENGTH) int64 and ``answers`` (N,) int64 (numpy arrays).
+    """
+    qv, av = dataset["vocab"]["questions"], dataset["vocab"]["answers"]
+    split_of = {h: s for s, hs in dataset["splits"].items() for h in hs}
+    by_id = {q["id"]: q for qs in dataset["questions"].values() for q in qs}
+    qs = [by_id[i] for i in ids]
+    return {
+        "tokens": question_tokens([q["question"] for q in qs], qv),
+        "answers": np.array([av[q["answer"]] for q in qs], dtype=np.int64),
+        "types": [q["type"] for q in qs],
+        "splits": np.array([split_of[q["house"]] for q in qs]),
+        "questions": [q["question"] for q in qs],
+    }

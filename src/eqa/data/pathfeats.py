@@ -18,10 +18,15 @@ from pathlib import Path
 import numpy as np
 
 from eqa.data.format import house_path, load_dataset
+from eqa.fileio import atomic_write_text
 from eqa.house.mesh import house_mesh
-from eqa.house.model import atomic_write_text, load_house
+from eqa.house.model import load_house
+from eqa.models.checkpoint import load_checkpoint, load_encoder, state_fingerprint
+from eqa.models.cnn import Encoder, encode_rgb, inference_encoder
 from eqa.parallel import default_workers, imap
+from eqa.progress import silent
 from eqa.sim.agent import N_HEADINGS
+from eqa.sim.render import Renderer
 
 WINDOW = 64
 
@@ -33,42 +38,34 @@ def window_poses(poses: list, window: int = WINDOW) -> list:
     return [tail[0]] * (window - len(tail)) + tail
 
 
-_W: dict = {}
+class PathFeatureWorker:
+    """Renders and encodes the path-end frames of whole houses into the shared memmap."""
 
+    def __init__(self, data_dir, cnn_ckpt, out):
+        """Load the dataset, the encoder and a renderer; open ``out/features.npy`` for writing."""
+        enc, ck = load_encoder(cnn_ckpt)
+        self.data_dir = Path(data_dir)
+        self.dataset = load_dataset(data_dir, check_houses=False)
+        self.encoder = inference_encoder(enc)
+        self.size = ck["config"]["size"]
+        self.feats = np.lib.format.open_memmap(Path(out) / "features.npy", mode="r+")
+        self.renderer = Renderer(self.size)
 
-def _init(data_dir, cnn_ckpt, out):
-    from eqa.models.cnn import inference_encoder
-    from eqa.sim.render import Renderer
-    from eqa.train.vqa import load_encoder
-
-    enc, ck = load_encoder(cnn_ckpt)
-    _W.clear()
-    _W.update(
-        data_dir=data_dir,
-        dataset=load_dataset(data_dir, check_houses=False),
-        encoder=inference_encoder(enc),
-        size=ck["config"]["size"],
-        feats=np.lib.format.open_memmap(Path(out) / "features.npy", mode="r+"),
-    )
-    _W["renderer"] = Renderer(_W["size"])
-
-
-def _house(job) -> tuple[str, int]:
-    from eqa.models.cnn import encode_rgb
-
-    hid, rows, poses = job
-    r, size = _W["renderer"], _W["size"]
-    r.load(house_mesh(load_house(house_path(_W["data_dir"], _W["dataset"], hid))))
-    flat = [p for ps in poses for p in ps]
-    imgs = np.empty((len(flat), size, size, 3), np.uint8)
-    for k, (x, y, h) in enumerate(flat):
-        imgs[k] = r.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False, semantic=False).rgb
-    f = encode_rgb(_W["encoder"], imgs).numpy().astype(np.float16)
-    f = f.reshape(len(rows), -1, f.shape[-1])
-    for row, fr in zip(rows, f, strict=True):
-        _W["feats"][row] = fr
-    _W["feats"].flush()
-    return hid, len(rows)
+    def encode_house(self, job: tuple[str, list[int], list]) -> tuple[str, int]:
+        """Features of one house's paths ``(house, rows, poses per row)``, written to the rows."""
+        hid, rows, poses = job
+        r, size = self.renderer, self.size
+        r.load(house_mesh(load_house(house_path(self.data_dir, self.dataset, hid))))
+        flat = [p for ps in poses for p in ps]
+        imgs = np.empty((len(flat), size, size, 3), np.uint8)
+        for k, (x, y, h) in enumerate(flat):
+            imgs[k] = r.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False, semantic=False).rgb
+        f = encode_rgb(self.encoder, imgs).numpy().astype(np.float16)
+        f = f.reshape(len(rows), -1, f.shape[-1])
+        for row, fr in zip(rows, f, strict=True):
+            self.feats[row] = fr
+        self.feats.flush()
+        return hid, len(rows)
 
 
 def build_path_features(
@@ -81,9 +78,6 @@ def build_path_features(
     progress: Callable[[int], None] | None = None,
 ) -> tuple[np.ndarray, list[str]]:
     """Path features of every question in ``splits`` (built or resumed); (Q, W, D), ids."""
-    from eqa.models.cnn import Encoder
-    from eqa.train.common import load_checkpoint
-
     data_dir = Path(data_dir)
     dataset = load_dataset(data_dir, check_houses=False)
     size = load_checkpoint(cnn_ckpt)["config"]["size"]
@@ -115,11 +109,25 @@ def build_path_features(
     todo = [j for j in jobs if j[0] not in done]
     if progress:
         progress(sum(len(j[1]) for j in jobs if j[0] in done))
+    worker = {"data_dir": data_dir, "cnn_ckpt": cnn_ckpt, "out": out}
+    n_workers = workers or default_workers()
     for hid, n in imap(
-        _house, todo, workers or default_workers(), _init, (data_dir, cnn_ckpt, out)
+        PathFeatureWorker.encode_house, todo, n_workers, PathFeatureWorker, **worker
     ):
         meta["done"].append(hid)
         atomic_write_text(out / "meta.json", json.dumps({**meta, "ids": ids}))
         if progress:
             progress(n)
     return np.load(out / "features.npy", mmap_mode="r"), ids
+
+
+def path_features(data_dir, cnn_ckpt, progress=None):
+    """Path-end features of the train and val questions (cached), ids and encoder key."""
+    enc, _ = load_encoder(cnn_ckpt)
+    key = state_fingerprint(enc.state_dict())
+    dataset = load_dataset(data_dir, check_houses=False)
+    n = sum(len(dataset["questions"].get(h, [])) for s in ("train", "val")
+            for h in dataset["splits"][s])  # fmt: skip
+    with (progress or silent)("features of expert path ends", n) as adv:
+        feats, ids = build_path_features(data_dir, cnn_ckpt, key, progress=adv)
+    return feats, ids, key

@@ -5,15 +5,17 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any
 
-from eqa.data.format import SPLITS
+from eqa.data.format import SPLITS, DatasetRecord, QuestionRecord
 
 
-def split_questions(dataset: dict, split: str) -> list[dict]:
+def split_questions(dataset: DatasetRecord, split: str) -> list[QuestionRecord]:
     """All questions of a split's houses."""
     return [q for h in dataset["splits"][split] for q in dataset["questions"].get(h, [])]
 
 
-def blind_prior(train: list[dict], test: list[dict]) -> tuple[float, dict[str, float]]:
+def blind_prior(
+    train: list[QuestionRecord], test: list[QuestionRecord]
+) -> tuple[float, dict[str, float]]:
     """Accuracy on ``test`` of answering from the question string alone.
 
     The answer is the most frequent ``train`` answer for the same string, else the most frequent
@@ -41,7 +43,7 @@ def blind_prior(train: list[dict], test: list[dict]) -> tuple[float, dict[str, f
     return overall, {t: sum(v) / len(v) for t, v in sorted(hits.items())}
 
 
-def dataset_stats(dataset: dict) -> dict[str, Any]:
+def dataset_stats(dataset: DatasetRecord) -> dict[str, Any]:
     """Everything ``eqa dataset stats --json`` prints."""
     out: dict[str, Any] = {"splits": {}}
     for split in SPLITS:

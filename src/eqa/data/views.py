@@ -10,7 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from eqa.data.format import house_path  # noqa: E402
+from eqa.data.format import DatasetRecord, house_path  # noqa: E402
 from eqa.house.mesh import house_mesh  # noqa: E402
 from eqa.house.model import load_house  # noqa: E402
 from eqa.house.topdown import save_figure  # noqa: E402
@@ -19,7 +19,7 @@ from eqa.sim.render import Renderer  # noqa: E402
 from eqa.sim.views import topdown_frame  # noqa: E402
 
 
-def pick_examples(dataset: dict, n: int, split: str, ids: list[str]) -> list[dict]:
+def pick_examples(dataset: DatasetRecord, n: int, split: str, ids: list[str]) -> list[dict]:
     """The questions with ``ids``, else the first question of each type, then more, up to n."""
     qs = [q for h in dataset["splits"][split] for q in dataset["questions"].get(h, [])]
     if ids:
@@ -39,7 +39,7 @@ def pick_examples(dataset: dict, n: int, split: str, ids: list[str]) -> list[dic
 
 def save_examples(
     folder,
-    dataset: dict,
+    dataset: DatasetRecord,
     out: str | os.PathLike,
     n: int = 3,
     split: str = "test",

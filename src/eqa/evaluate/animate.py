@@ -7,8 +7,9 @@ import os
 
 import numpy as np
 
-from eqa.evaluate.episodes import Episode
+from eqa.fileio import atomic_path
 from eqa.house.model import House
+from eqa.rollout.episodes import Episode
 from eqa.sim.agent import N_HEADINGS
 
 
@@ -84,7 +85,6 @@ def episode_animation(
         frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)
     frames += [frames[-1]] * 10  # hold the answer
-    tmp = f"{out}.tmp.gif"
-    iio.imwrite(tmp, np.stack(frames), duration=150, loop=0)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        iio.imwrite(tmp, np.stack(frames), duration=150, loop=0, extension=".gif")
     return len(frames)

@@ -21,10 +21,12 @@ from typing import Any
 import numpy as np
 
 from eqa.data.format import load_dataset
-from eqa.evaluate.answers import bootstrap_ci
-from eqa.evaluate.episodes import Episode, init_worker, run_house
+from eqa.fileio import atomic_write_text
+from eqa.metrics import bootstrap_ci
+from eqa.models.checkpoint import SHIPPED
 from eqa.parallel import default_workers, imap
 from eqa.progress import silent
+from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker
 
 SPAWNS = ("T10", "T30", "T50")
 LEARNED = {
@@ -147,8 +149,6 @@ def eval_nav(
 
     ``keep_episodes`` adds the :class:`Episode` objects under ``"episodes"`` (not JSON).
     """
-    from eqa.evaluate.vqa import SHIPPED
-
     ckpt_dir = Path(ckpt_dir) if ckpt_dir is not None else SHIPPED
     dataset = load_dataset(data_dir)
     if split not in dataset["splits"]:
@@ -185,20 +185,24 @@ def eval_nav(
     for hid in sorted(dataset["splits"][split]):
         qs = [q["id"] for q in dataset["questions"].get(hid, []) if q["id"] in chosen]
         if qs:
-            jobs.append({"house": hid, "questions": qs, "spawns": list(SPAWNS),
-                         "rows": run_rows, "seed": seed})  # fmt: skip
+            jobs.append(HouseJob(hid, qs, list(SPAWNS), run_rows, seed=seed))
             hr = {k: v for k, v in replays.items() if k[0] in qs}
             if hr:
                 spawns = sorted({k[1] for k in hr})
-                jobs.append({"house": hid, "questions": sorted({k[0] for k in hr}),
-                             "spawns": spawns, "rows": ["HumanNav"], "replays": hr})  # fmt: skip
+                questions = sorted({k[0] for k in hr})
+                jobs.append(HouseJob(hid, questions, spawns, ["HumanNav"], replays=hr))
     episodes: list[Episode] = []
     counters = {"rendered": 0, "steps": 0}
     t0 = time.perf_counter()
-    navigators = {r: str(p) for r, p in navs.items() if r in run_rows}
-    init = (str(data_dir), str(ckpt_dir / "cnn.pt"), str(ckpt_dir / "vqa.pt"), navigators)
+    worker = {
+        "data_dir": str(data_dir),
+        "cnn_ckpt": str(ckpt_dir / "cnn.pt"),
+        "vqa_ckpt": str(ckpt_dir / "vqa.pt"),
+        "navigators": {r: str(p) for r, p in navs.items() if r in run_rows},
+    }
+    n_workers = workers or default_workers()
     with (progress or silent)("navigation episodes", len(qids)) as adv:
-        for eps, c in imap(run_house, jobs, workers or default_workers(), init_worker, init):
+        for eps, c in imap(RolloutWorker.run_house, jobs, n_workers, RolloutWorker, **worker):
             if eps and eps[0].row == "HumanNav":
                 episodes += [e for e in eps if (e.question, e.spawn, "HumanNav") in replays]
                 continue
@@ -261,8 +265,6 @@ def markdown_table(result: dict[str, Any], with_paper: bool = True) -> str:
 
 def write_results(result: dict[str, Any], folder) -> None:
     """``table.md`` (ours beside the paper's) and ``table.json`` in ``folder``, atomically."""
-    from eqa.house.model import atomic_write_text
-
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write_text(folder / "table.json", json.dumps(result, indent=1, default=float))

@@ -12,40 +12,23 @@ from typing import Any
 
 import numpy as np
 
-from eqa.data.format import load_dataset
-from eqa.evaluate.answers import ranks, report
-from eqa.train.common import load_checkpoint
-from eqa.train.vqa import VQAConfig, features_for, make_model, predict, question_table
-
-SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu"
-
-
-def load_answerer(path, dataset: dict, feature_dim: int):
-    """A trained VQA or blind model; refuses one trained on another dataset version's vocab."""
-    ck = load_checkpoint(path)
-    cfg = VQAConfig(**ck["config"])
-    model = make_model(cfg, dataset, feature_dim)
-    try:
-        model.load_state_dict(ck["model"])
-    except RuntimeError as e:
-        raise ValueError(
-            f"{path}: does not fit this dataset's vocabularies or features ({e}); "
-            "retrain with `eqa train vqa`"
-        ) from None
-    model.eval()
-    return model, ck
+from eqa.data.cache import question_features
+from eqa.data.format import load_dataset, question_table
+from eqa.metrics import ranks, report
+from eqa.models.checkpoint import SHIPPED, load_answerer
+from eqa.models.vqa import predict_answers
 
 
 def eval_vqa(data_dir, run_dir=None, split: str = "test", progress=None) -> dict[str, Any]:
     """Metrics of the VQA and blind models of ``run_dir`` (the shipped ones when None)."""
     run_dir = Path(run_dir) if run_dir is not None else SHIPPED
     dataset = load_dataset(data_dir)
-    feats, ids, encoder_key = features_for(data_dir, dataset, run_dir / "cnn.pt", progress)
+    feats, ids, encoder_key = question_features(data_dir, dataset, run_dir / "cnn.pt", progress)
     table = question_table(dataset, ids)
     sel = np.arange(len(ids)) if split == "all" else np.flatnonzero(table["splits"] == split)
     if len(sel) == 0:
         raise ValueError(f"split {split!r} has no questions")
-    truth = table["answers"][sel].numpy()
+    truth = table["answers"][sel]
     types = [table["types"][i] for i in sel]
     out: dict[str, Any] = {"split": split, "checkpoints": str(run_dir)}
     for name in ("vqa", "blind"):
@@ -59,7 +42,7 @@ def eval_vqa(data_dir, run_dir=None, split: str = "test", progress=None) -> dict
             out.setdefault("warnings", []).append(
                 f"{name}.pt was trained on features of another CNN than {run_dir}/cnn.pt"
             )
-        scores = predict(model, table["tokens"][sel], feats[sel])
+        scores = predict_answers(model, table["tokens"][sel], feats[sel])
         r = report(ranks(scores, truth), types)
         if name == "vqa":
             out.update(r)

@@ -25,6 +25,7 @@ from eqa.house.walls import wall_pieces
 from eqa.params import AGENT, WORLD
 
 MARGIN = 0.3  # grid extends this far outside the house (m)
+TARGET_MARGIN = 1.0  # target region: free cells within this distance of the object's box (m)
 
 
 def _crossed(di: int, dj: int) -> tuple[tuple[int, int], ...]:
@@ -206,6 +207,28 @@ def object_region(grid: OccupancyGrid, house: House, object_id: int, margin: flo
     dy = np.maximum(np.maximum(y0 - grid.ys, grid.ys - y1), 0.0)
     near = dy[:, None] ** 2 + dx[None, :] ** 2 <= margin**2
     return near & grid.free & (grid.room_id == o.room)
+
+
+def target_region(
+    grid: OccupancyGrid,
+    house: House,
+    object_id: int | None,
+    room_id: int | None = None,
+    margin: float = TARGET_MARGIN,
+) -> np.ndarray:
+    """The target region of a question (or an env episode), where its distance is 0.
+
+    Near the target object (:func:`object_region`); when the question has no object, or no free
+    cell is near it, the free cells of ``room_id``'s room; all False when neither applies. The
+    env's reward and the rollouts' distances both use this one definition.
+    """
+    if object_id is not None:
+        region = object_region(grid, house, object_id, margin)
+        if region.any():
+            return region
+    if room_id is None:
+        return np.zeros(grid.shape, dtype=bool)
+    return grid.free & (grid.room_id == room_id)
 
 
 def _shifted(f: np.ndarray, oi: int, oj: int, di: int, dj: int) -> np.ndarray:

@@ -17,6 +17,7 @@ from functools import cache
 
 import numpy as np
 
+from eqa.fileio import atomic_write_bytes
 from eqa.house.catalog import (
     CATEGORY,
     CEILING_RGB,
@@ -297,8 +298,5 @@ def export_glb(house: House, out: str | os.PathLike, ceiling: bool = False) -> i
     tm.vertex_attributes["_CATEGORY"] = m.category.astype(np.float32)
     tm.vertex_attributes["_ROOM"] = m.room.astype(np.float32)
     data = trimesh.exchange.gltf.export_glb(trimesh.Scene(tm), include_normals=True)
-    tmp = f"{out}.tmp"
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, out)
+    atomic_write_bytes(out, data)
     return n

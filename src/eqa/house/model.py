@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from eqa.fileio import atomic_write_text
 
 FORMAT_NAME = "eqa-house"
 FORMAT_VERSION = 1
@@ -356,20 +357,6 @@ def load_house(path: str | os.PathLike) -> House:
             "The file is corrupt; regenerate it with `eqa houses generate`."
         ) from None
     return house_from_dict(d, str(path))
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and a rename, so readers never see half."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_house(house: House, path: str | os.PathLike) -> None:

@@ -12,6 +12,7 @@ import matplotlib.patheffects as pe  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from eqa.fileio import atomic_path  # noqa: E402
 from eqa.house.grid import OccupancyGrid  # noqa: E402
 from eqa.house.model import House  # noqa: E402
 from eqa.house.walls import wall_pieces  # noqa: E402
@@ -131,7 +132,8 @@ def save_map(
 
 def save_figure(fig: plt.Figure, out: str | os.PathLike, dpi: int) -> None:
     """Write ``fig`` to the PNG ``out`` atomically (temporary file, then rename) and close it."""
-    tmp = f"{out}.tmp.png"
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    os.replace(tmp, out)
+    try:
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=dpi, format="png")
+    finally:
+        plt.close(fig)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -78,3 +79,16 @@ class BlindModel(nn.Module):
     def forward(self, tokens: torch.Tensor, features: torch.Tensor | None = None):
         """Tokens (B, L) -> answer logits (B, A), and None for attention."""
         return self.classifier(self.question(tokens)), None
+
+
+@torch.no_grad()
+def predict_answers(model: nn.Module, tokens, feats, batch: int = 512) -> np.ndarray:
+    """Answer scores (N, A) of an answerer for questions ``tokens`` (N, L) and frames (N, 5, D)."""
+    tokens, feats = torch.as_tensor(tokens), torch.as_tensor(feats)
+    was_training = model.training
+    model.eval()
+    out = [
+        model(tokens[i : i + batch], feats[i : i + batch])[0] for i in range(0, len(tokens), batch)
+    ]
+    model.train(was_training)
+    return torch.cat(out).numpy()

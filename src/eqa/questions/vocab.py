@@ -9,11 +9,15 @@ multi-word answers are joined with "_" ("living_room", "kitchen_counter").
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
+
+import numpy as np
 
 from eqa.house.catalog import CATEGORIES, COLORS, ROOM_TYPES
 from eqa.questions.engine import display, load_templates, plural
 
 SPECIAL = ("<NULL>", "<START>", "<END>", "<UNK>")
+QUESTION_LENGTH = 24  # token slots of an encoded question (NULL-padded): the env's and models'
 MAX_COUNT = 5
 
 
@@ -51,7 +55,7 @@ def answer_vocab() -> dict[str, int]:
     return {a: i for i, a in enumerate(answers)}
 
 
-def encode_question(text: str, vocab: dict[str, int], length: int) -> list[int]:
+def encode_question(text: str, vocab: dict[str, int], length: int = QUESTION_LENGTH) -> list[int]:
     """START + tokens + END, NULL-padded to ``length`` (unknown words -> UNK).
 
     Raises:
@@ -65,3 +69,9 @@ def encode_question(text: str, vocab: dict[str, int], length: int) -> list[int]:
     if len(ids) > length:
         raise ValueError(f"question has {len(ids)} tokens, more than {length}: {text!r}")
     return ids + [vocab["<NULL>"]] * (length - len(ids))
+
+
+def question_tokens(texts: Sequence[str], vocab: dict[str, int]) -> np.ndarray:
+    """Encoded questions (N, QUESTION_LENGTH) int64, one row per text: what the models read."""
+    rows = [encode_question(t, vocab) for t in texts]
+    return np.array(rows, dtype=np.int64).reshape(len(rows), QUESTION_LENGTH)

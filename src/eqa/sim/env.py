@@ -12,10 +12,11 @@ import numpy as np
 from gymnasium import spaces
 
 from eqa.house.generate import generate_house
-from eqa.house.grid import OccupancyGrid, object_region
+from eqa.house.grid import OccupancyGrid, target_region
 from eqa.house.mesh import house_mesh
 from eqa.house.model import House, load_house
 from eqa.params import AGENT
+from eqa.questions.vocab import QUESTION_LENGTH
 from eqa.sim.agent import (
     ACTION_NAMES,
     FORWARD,
@@ -30,9 +31,7 @@ from eqa.sim.agent import (
 from eqa.sim.render import FAR, Frame, Renderer
 
 ENV_ID = "eqa/EmbodiedQA-v0"
-QUESTION_LENGTH = 24  # token slots in the observation (NULL-padded)
 MAX_TOKEN_ID = 65_535
-TARGET_MARGIN = 1.0  # target region: free cells within this distance of the object (m)
 
 
 @dataclass
@@ -188,7 +187,8 @@ class EmbodiedQAEnv(gym.Env):
             self.target_object = None
         self._distance_field = None
         if self.target_object is not None:
-            region = object_region(st.grid, st.house, self.target_object, TARGET_MARGIN)
+            obj = st.house.objects[self.target_object]
+            region = target_region(st.grid, st.house, self.target_object, obj.room)
             if region.any():
                 self._distance_field = st.grid.distance_to(region)
         question = np.zeros(QUESTION_LENGTH, dtype=np.int64)

@@ -20,9 +20,10 @@ import torch.nn.functional as F
 from eqa.data.cache import build_frames
 from eqa.data.format import load_dataset
 from eqa.house.catalog import SEMANTIC_NAMES
+from eqa.models.checkpoint import save_checkpoint
 from eqa.models.cnn import OUTPUT_STRIDE, MultitaskCNN
 from eqa.progress import silent
-from eqa.train.common import Logger, load_checkpoint, same_run, save_checkpoint, seed_everything
+from eqa.train.common import Logger, resume, save_last, seed_everything
 
 DEPTH_CLIP = 10.0  # m: depth targets beyond this (and the sky) are clipped
 
@@ -145,14 +146,8 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     model = MultitaskCNN(len(SEMANTIC_NAMES))
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     last = run_dir / "cnn_last.pt"
-    epoch0 = 0
-    if last.exists():
-        ck = load_checkpoint(last)
-        if same_run(ck["config"], cfg) and ck["dataset"] == dataset["fingerprint"]:
-            model.load_state_dict(ck["model"])
-            opt.load_state_dict(ck["optimizer"])
-            gen.set_state(ck["generator"])
-            epoch0 = ck["epoch"]
+    ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"])
+    epoch0 = ck["epoch"] if ck else 0
     log = Logger(run_dir / "tb_cnn")
     steps_per_epoch = int(np.ceil(cfg.train_frames / cfg.batch))
     t0 = time.perf_counter()
@@ -174,15 +169,7 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
             metrics = evaluate_cnn(model, val)
             for k, v in metrics.items():
                 log.scalar(f"val/{k}", v, (epoch + 1) * steps_per_epoch)
-            save_checkpoint(
-                last,
-                model=model.state_dict(),
-                optimizer=opt.state_dict(),
-                generator=gen.get_state(),
-                epoch=epoch + 1,
-                config=cfg,
-                dataset=dataset["fingerprint"],
-            )
+            save_last(last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"])
     if not metrics:
         metrics = evaluate_cnn(model, val)
     metrics["train_seconds"] = round(time.perf_counter() - t0, 1)

@@ -1,9 +1,7 @@
-"""Pieces every trainer shares: presets, checkpoints (config + dataset fingerprint), logging."""
+"""Pieces every trainer shares: presets, resuming a run, seeding, logging."""
 
 from __future__ import annotations
 
-import hashlib
-import io
 import os
 import tomllib
 from dataclasses import asdict, fields
@@ -12,6 +10,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
+
+from eqa.models.checkpoint import load_checkpoint, save_checkpoint
 
 
 def train_preset(preset: str, stage: str) -> dict[str, Any]:
@@ -48,38 +48,47 @@ def same_run(saved: dict, cfg) -> bool:
     }
 
 
-def save_checkpoint(path: str | os.PathLike, **payload: Any) -> None:
-    """Write a checkpoint atomically (configs are stored as plain dicts)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {
-        k: asdict(v) if hasattr(v, "__dataclass_fields__") else v for k, v in payload.items()
-    }
-    buf = io.BytesIO()
-    torch.save(payload, buf)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_bytes(buf.getvalue())
-    os.replace(tmp, path)
+def resume(
+    path: str | os.PathLike,
+    cfg,
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    generator: torch.Generator | None = None,
+    **fingerprints: str,
+) -> dict[str, Any] | None:
+    """Restore a run's last state from ``path`` when it is the same run; else None.
+
+    The same run: the saved config equals ``cfg`` but for its length (:func:`same_run`) and every
+    fingerprint (``dataset=...``, ``encoder=...``) matches. Then the model's, the optimiser's and
+    the generator's states are restored and the whole checkpoint is returned (for the trainer's
+    own fields, such as the epoch).
+    """
+    if not Path(path).exists():
+        return None
+    ck = load_checkpoint(path)
+    if not same_run(ck["config"], cfg) or any(ck.get(k) != v for k, v in fingerprints.items()):
+        return None
+    model.load_state_dict(ck["model"])
+    optimizer.load_state_dict(ck["optimizer"])
+    if generator is not None:
+        generator.set_state(ck["generator"])
+    return ck
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a checkpoint, with a clear error when it is missing or corrupt."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no checkpoint here; train one with `eqa train ...`")
-    try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:
-        raise ValueError(f"{path}: not a readable checkpoint ({e}); retrain it") from None
-
-
-def state_fingerprint(state_dict: dict[str, torch.Tensor]) -> str:
-    """Short hash of a model's weights (what a feature cache was computed with)."""
-    h = hashlib.sha256()
-    for k in sorted(state_dict):
-        h.update(k.encode())
-        h.update(state_dict[k].detach().cpu().numpy().tobytes())
-    return h.hexdigest()[:16]
+def save_last(
+    path: str | os.PathLike,
+    cfg,
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    generator: torch.Generator | None = None,
+    **values: Any,
+) -> None:
+    """Save a run's state for :func:`resume`: weights, optimiser, generator, config, ``values``."""
+    extra = {"generator": generator.get_state()} if generator is not None else {}
+    save_checkpoint(
+        path, model=model.state_dict(), optimizer=optimizer.state_dict(), config=cfg,
+        **extra, **values,
+    )  # fmt: skip
 
 
 def seed_everything(seed: int) -> torch.Generator:

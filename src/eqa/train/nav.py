@@ -22,8 +22,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from eqa.data.format import load_dataset
-from eqa.data.pathfeats import WINDOW, build_path_features
+from eqa.data.format import DatasetRecord, load_dataset
+from eqa.data.pathfeats import WINDOW, path_features
+from eqa.models.checkpoint import save_checkpoint
 from eqa.models.nav import (
     N_FRAMES,
     START,
@@ -33,17 +34,8 @@ from eqa.models.nav import (
     pacman_logprobs,
 )
 from eqa.progress import silent
-from eqa.questions.vocab import encode_question
-from eqa.sim.env import QUESTION_LENGTH
-from eqa.train.common import (
-    Logger,
-    load_checkpoint,
-    same_run,
-    save_checkpoint,
-    seed_everything,
-    state_fingerprint,
-)
-from eqa.train.vqa import load_encoder
+from eqa.questions.vocab import question_tokens
+from eqa.train.common import Logger, resume, save_last, seed_everything
 
 
 @dataclass(frozen=True)
@@ -73,7 +65,7 @@ class NavConfig:
 class PathData:
     """Features, actions and questions of the path ends of one split."""
 
-    def __init__(self, dataset: dict, feats: np.ndarray, ids: list[str], split: str):
+    def __init__(self, dataset: DatasetRecord, feats: np.ndarray, ids: list[str], split: str):
         """Rows of ``feats`` (Q, 64, D) whose question is in ``split``."""
         split_of = {h: s for s, hs in dataset["splits"].items() for h in hs}
         by_id = {q["id"]: q for qs in dataset["questions"].values() for q in qs}
@@ -81,16 +73,16 @@ class PathData:
         qv = dataset["vocab"]["questions"]
         self.feats = torch.from_numpy(np.ascontiguousarray(feats[rows]))  # (N, W, D) float16
         self.window = self.feats.shape[1]
-        acts, lengths, tokens = [], [], []
+        acts, lengths = [], []
         for k in rows:
             q = by_id[ids[k]]
             a = q["expert"]["actions"][-self.window :]
             acts.append([START] * (self.window - len(a)) + a)
             lengths.append(len(q["expert"]["actions"]))
-            tokens.append(encode_question(q["question"], qv, QUESTION_LENGTH))
         self.actions = torch.tensor(acts)  # (N, W); START before a path's first step
         self.lengths = torch.tensor(lengths)
-        self.tokens = torch.tensor(tokens)
+        texts = [by_id[ids[k]]["question"] for k in rows]
+        self.tokens = torch.from_numpy(question_tokens(texts, qv))
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -150,18 +142,6 @@ def nav_loss(
     return loss, {"accuracy": float((logits.argmax(-1) == acts).float().mean())}
 
 
-def path_features(data_dir, cnn_ckpt, progress=None):
-    """Path-end features of the train and val questions (cached), ids and encoder key."""
-    enc, _ = load_encoder(cnn_ckpt)
-    key = state_fingerprint(enc.state_dict())
-    dataset = load_dataset(data_dir, check_houses=False)
-    n = sum(len(dataset["questions"].get(h, [])) for s in ("train", "val")
-            for h in dataset["splits"][s])  # fmt: skip
-    with (progress or silent)("features of expert path ends", n) as adv:
-        feats, ids = build_path_features(data_dir, cnn_ckpt, key, progress=adv)
-    return feats, ids, key
-
-
 def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any]:
     """Train (or resume) one navigator by imitation; returns val metrics of the kept epoch."""
     data_dir, run_dir = Path(data_dir), Path(run_dir)
@@ -181,17 +161,9 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     name = f"nav_{cfg.model}"
     last = run_dir / f"{name}_last.pt"
     epoch0, best, best_state = 0, float("inf"), None
-    if last.exists():
-        ck = load_checkpoint(last)
-        if (
-            same_run(ck["config"], cfg)
-            and ck["dataset"] == dataset["fingerprint"]
-            and ck["encoder"] == enc_key
-        ):
-            model.load_state_dict(ck["model"])
-            opt.load_state_dict(ck["optimizer"])
-            gen.set_state(ck["generator"])
-            epoch0, best, best_state = ck["epoch"], ck["best"], ck["best_state"]
+    ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"], encoder=enc_key)
+    if ck:
+        epoch0, best, best_state = ck["epoch"], ck["best"], ck["best_state"]
     log = Logger(run_dir / f"tb_{name}")
     steps = int(np.ceil(len(train) / cfg.batch))
     reactive = cfg.model.startswith("reactive")
@@ -236,11 +208,11 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
             if v["loss"] < best:
                 best, val_metrics = v["loss"], v
                 best_state = {k: x.clone() for k, x in model.state_dict().items()}
-            save_checkpoint(
-                last, model=model.state_dict(), optimizer=opt.state_dict(),
-                generator=gen.get_state(), epoch=epoch + 1, config=cfg,
-                dataset=dataset["fingerprint"], encoder=enc_key, best=best, best_state=best_state,
+            save_last(
+                last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"],
+                encoder=enc_key, best=best, best_state=best_state,
             )  # fmt: skip
+    assert best_state is not None  # every epoch's val loss is finite or the run fails earlier
     model.load_state_dict(best_state)
     metrics = {"val_loss": best, **{f"val_{k}": x for k, x in val_metrics.items() if k != "loss"}}
     metrics["train_seconds"] = round(time.perf_counter() - t0, 1)

@@ -25,13 +25,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from eqa.data.format import load_dataset
-from eqa.evaluate.agents import load_navigator
-from eqa.evaluate.episodes import Episode, init_worker, run_bundle
+from eqa.data.format import DatasetRecord, load_dataset
+from eqa.models.checkpoint import load_navigator, save_checkpoint
 from eqa.models.nav import Hierarchy, pacman_logprobs
 from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
-from eqa.train.common import Logger, load_checkpoint, same_run, save_checkpoint, seed_everything
+from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker
+from eqa.train.common import Logger, resume, save_last, seed_everything
 
 LEVELS = (10, 20, 30, 40, 50)
 ROW = "PACMAN-RL+Q"
@@ -131,7 +131,9 @@ def policy_loss(model, episodes: list[Episode], cfg: RLConfig, baseline: float):
     return loss, np.asarray(returns), float(adv.mean() + baseline)
 
 
-def sample_jobs(dataset: dict, cfg: RLConfig, rng: np.random.Generator, level: int) -> list[dict]:
+def sample_jobs(
+    dataset: DatasetRecord, cfg: RLConfig, rng: np.random.Generator, level: int
+) -> list[HouseJob]:
     """One iteration's rollouts: ``houses`` train houses, ``questions`` questions each."""
     houses = [h for h in dataset["splits"]["train"] if dataset["questions"].get(h)]
     if not houses:
@@ -142,8 +144,8 @@ def sample_jobs(dataset: dict, cfg: RLConfig, rng: np.random.Generator, level: i
         pick = rng.choice(len(qs), size=min(cfg.questions, len(qs)), replace=False)
         spawn = rng.choice(LEVELS[: level + 1], size=len(pick))  # each question its own T-k
         for k in sorted({int(x) for x in spawn}):
-            jobs.append({"house": str(hid), "questions": [qs[i]["id"] for i in pick[spawn == k]],
-                         "spawns": [f"T{k}"], "rows": [ROW]})  # fmt: skip
+            ids = [qs[i]["id"] for i in pick[spawn == k]]
+            jobs.append(HouseJob(str(hid), ids, [f"T{k}"], [ROW]))
     return jobs
 
 
@@ -165,31 +167,32 @@ def train_rl(
     rng = np.random.default_rng(cfg.seed)
     state = {"iteration": 0, "baseline": 0.0, "level": 0, "avg_reward": 0.0}
     last = run_dir / "rl_last.pt"
-    if last.exists():
-        ck = load_checkpoint(last)
-        if same_run(ck["config"], cfg) and ck["dataset"] == dataset["fingerprint"]:
-            model.load_state_dict(ck["model"])
-            opt.load_state_dict(ck["optimizer"])
-            rng.bit_generator.state = ck["rng"]
-            gen.set_state(ck["generator"])
-            state = ck["state"]
+    ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"])
+    if ck:
+        rng.bit_generator.state = ck["rng"]
+        state = ck["state"]
     log = Logger(run_dir / "tb_rl")
     t0 = time.perf_counter()
     steps = 0
-    init = (str(data_dir), str(run_dir / "cnn.pt"), str(run_dir / "vqa.pt"), {ROW: str(il)})
+    worker = {
+        "data_dir": str(data_dir),
+        "cnn_ckpt": str(run_dir / "cnn.pt"),
+        "vqa_ckpt": str(run_dir / "vqa.pt"),
+        "navigators": {ROW: str(il)},
+    }
     with (
-        WorkerPool(workers or default_workers(), init_worker, init) as pool,
+        WorkerPool(workers or default_workers(), RolloutWorker, **worker) as pool,
         (progress or silent)("RL iterations", cfg.iterations - state["iteration"]) as adv,
     ):
         for it in range(state["iteration"], cfg.iterations):
             jobs = sample_jobs(dataset, cfg, rng, state["level"])
             weights = {ROW: {k: v.detach().clone() for k, v in model.state_dict().items()}}
             for k, j in enumerate(jobs):  # a sampling seed per job (house and spawn)
-                j.update(sample=True, record=True, seed=(cfg.seed * 100_003 + it) * 1_000 + k)
+                j.sample, j.record, j.seed = True, True, (cfg.seed * 100_003 + it) * 1_000 + k
             n_b = min(pool.workers, len(jobs))
             bundles = [{"weights": weights, "jobs": jobs[w::n_b]} for w in range(n_b)]
             done = [None] * len(jobs)
-            for w, res in enumerate(pool.imap(run_bundle, bundles)):
+            for w, res in enumerate(pool.imap(RolloutWorker.run_bundle, bundles)):
                 for k, (eps, _) in zip(range(w, len(jobs), n_b), res, strict=True):
                     done[k] = eps
             episodes = [e for eps in done for e in eps]  # in job order, whatever the workers
@@ -226,10 +229,9 @@ def train_rl(
                 state["avg_reward"], state["avg_n"] = 0.0, 0
             state["iteration"] = it + 1
             if (it + 1) % 10 == 0 or it + 1 == cfg.iterations:
-                save_checkpoint(
-                    last, model=model.state_dict(), optimizer=opt.state_dict(), config=cfg,
-                    dataset=dataset["fingerprint"], rng=rng.bit_generator.state,
-                    generator=gen.get_state(), state=state,
+                save_last(
+                    last, cfg, model, opt, gen, dataset=dataset["fingerprint"],
+                    rng=rng.bit_generator.state, state=state,
                 )  # fmt: skip
             adv(1)
     seconds = time.perf_counter() - t0

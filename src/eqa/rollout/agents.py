@@ -23,24 +23,8 @@ from eqa.models.nav import (
     LSTMNav,
     Pacman,
     ReactiveNav,
-    make_navigator,
 )
 from eqa.sim.agent import FORWARD
-from eqa.train.common import load_checkpoint
-
-
-def load_navigator(path, dataset: dict | None = None) -> tuple[torch.nn.Module, dict]:
-    """A trained navigator and its checkpoint; refuses one that does not fit ``dataset``."""
-    ck = load_checkpoint(path)
-    model = make_navigator(ck["config"]["model"], ck["feature_dim"], ck["vocab_size"])
-    if dataset is not None and ck["vocab_size"] != len(dataset["vocab"]["questions"]):
-        raise ValueError(
-            f"{path}: trained on a question vocabulary of {ck['vocab_size']} tokens, this "
-            f"dataset has {len(dataset['vocab']['questions'])}; retrain with `eqa train nav`"
-        )
-    model.load_state_dict(ck["model"])
-    model.eval()
-    return model, ck
 
 
 class Agent:
@@ -68,6 +52,9 @@ class Agent:
         """Actions (len(idx),) for episodes ``idx``; with ``forced``, take those instead."""
         with torch.no_grad():
             return np.asarray(self._act(np.asarray(idx), feats, forced), dtype=np.int64)
+
+    def _act(self, idx: np.ndarray, feats: torch.Tensor | None, forced) -> np.ndarray | list:
+        raise NotImplementedError
 
     def _choose(self, logits: torch.Tensor) -> torch.Tensor:
         if self.sample:
@@ -267,3 +254,19 @@ def make_agent(model: torch.nn.Module, **kw) -> Agent:
     if isinstance(model, ReactiveNav):
         return ReactiveAgent(model, **kw)
     raise TypeError(f"no agent for {type(model).__name__}")
+
+
+REPLAYED = ("ShortestPath+VQA", "HumanNav")  # rows that replay given actions
+
+
+def row_agent(row: str, models: dict[str, torch.nn.Module], seed: int, sample: bool) -> Agent:
+    """The agent of an evaluation row: a baseline by name, else the row's loaded navigator."""
+    if row == "Forward-only":
+        return ForwardAgent()
+    if row == "Random":
+        return RandomAgent()
+    if row in REPLAYED:
+        return ReplayAgent()
+    if row not in models:
+        raise KeyError(f"no navigator loaded for row {row!r}; loaded: {', '.join(models)}")
+    return make_agent(models[row], seed=seed, sample=sample)

@@ -1,4 +1,7 @@
-"""Answering metrics: rank of the ground truth, MR, MRR, top-1 accuracy, bootstrap intervals."""
+"""Answering metrics: rank of the true answer, MR, MRR, top-1 accuracy, bootstrap intervals.
+
+Used by training (model selection on val) and evaluation (the tables); pure numpy.
+"""
 
 from __future__ import annotations
 

@@ -1,0 +1,55 @@
+"""Atomic writes: every file the project writes appears whole or not at all.
+
+A writer writes a temporary file beside the target (same folder, so the rename is atomic on
+POSIX) and renames it over the target only when the write finished; on any error the temporary
+file is removed, so neither a half-written file nor a stray ``*.tmp`` is left behind. Files get
+the permissions of a plain ``open`` (the user's umask), not ``mkstemp``'s 0600.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+
+def _temp_name(path: Path) -> Path:
+    # Keep the suffix, so that writers choosing a format by extension (imageio, matplotlib,
+    # trimesh) still see it; the random part keeps two concurrent writers apart.
+    return path.with_name(f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}")
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """A temporary path to write ``path``'s content to; renamed over ``path`` on success.
+
+    Creates the parent folder. Use it for writers that want a file name::
+
+        with atomic_path(out) as tmp:
+            imageio.imwrite(tmp, frames)
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _temp_name(path)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    atomic_write_bytes(path, text.encode("utf-8"))

@@ -1,0 +1,1 @@
+"""Questions: functional programs over a house, templates as data, entropy filter, vocabularies."""

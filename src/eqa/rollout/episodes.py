@@ -1,0 +1,335 @@
+"""Running navigation episodes with live rendering, many at once, house by house.
+
+An episode is (question, spawn, row). The agent starts ``k`` actions before the end of the
+question's expert path (T-k), first warms up on the (at most) 5 expert steps before the spawn
+(teacher-forced), then acts for at most ``max_actions`` actions or until it stops. Every step
+renders the frame each agent that looks sees, encodes all of them in one batch with the frozen
+CNN (features are cached per house by pose: navigators often see the same views), and moves the
+agents with the simulator's own motion model and collisions. At the end the VQA model answers
+from the last 5 frames (expert frames before the spawn fill in when the agent saw fewer).
+
+:meth:`RolloutWorker.run_house` runs one :class:`HouseJob` in four phases: plan the episodes,
+start one agent per row, warm up, act in lockstep, answer. Work is split by house over worker
+processes (:mod:`eqa.parallel`); each :class:`RolloutWorker` holds a renderer, the encoder, the
+answerer and the navigators.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from eqa.data.format import QuestionRecord, house_path, load_dataset
+from eqa.house.grid import OccupancyGrid, target_region
+from eqa.house.mesh import Mesh, house_mesh
+from eqa.house.model import House, load_house
+from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator
+from eqa.models.cnn import Encoder, encode_rgb, inference_encoder
+from eqa.models.nav import N_FRAMES, START, STOP
+from eqa.params import AGENT
+from eqa.questions.vocab import encode_question, question_tokens
+from eqa.rollout.agents import Agent, RandomAgent, ReplayAgent, row_agent
+from eqa.sim.agent import N_HEADINGS, Collider, Pose, step_pose
+from eqa.sim.render import Renderer
+
+HOUSE_CACHE = 64  # houses a worker keeps loaded (about 6 MB each)
+WARMUP = 5  # expert steps before the spawn that recurrent agents are teacher-forced on
+
+
+@dataclass
+class HouseJob:
+    """The episodes of one house: every question x spawn x row."""
+
+    house: str
+    questions: list[str]  # question ids
+    spawns: list  # names like "T10", or integers k
+    rows: list[str]  # row names: a loaded navigator's, or a baseline's
+    seed: int = 0  # seeds the Random row and sampled actions
+    sample: bool = False  # draw actions from the policy (RL) instead of the most likely
+    record: bool = False  # keep the frames and decisions (RL)
+    max_actions: int = AGENT.max_actions
+    replays: dict[tuple, list[int]] = field(default_factory=dict)  # HumanNav's actions
+
+
+@dataclass
+class Episode:
+    """One finished episode: where the agent went and what it answered."""
+
+    question: str
+    spawn: str
+    row: str
+    poses: list  # [x, y, heading] from the spawn to the end
+    actions: list
+    stopped: bool
+    distances: list  # geodesic distance (m) to the target region at every pose
+    rooms: list  # room id at every pose
+    target_room: int
+    scores: np.ndarray | None = None  # answer scores
+    answer: int = -1
+    record: dict[str, Any] = field(default_factory=dict)  # RL: features and decisions
+
+
+@dataclass
+class _Running:
+    """An episode in progress."""
+
+    q: QuestionRecord  # the dataset's question entry
+    spawn: Any
+    row: str
+    start: int  # index of the spawn pose in the expert path
+    pose: Pose  # where the agent is now
+    warmup: int = 0  # teacher-forced expert steps before the spawn
+    first_prev: int = START  # the action before the agent's first step
+    slot: int = 0  # index among its agent's episodes
+    poses: list = field(default_factory=list)
+    actions: list = field(default_factory=list)
+    stopped: bool = False
+    done: bool = False
+    frames: list = field(default_factory=list)  # features seen (RL)
+    warm_actions: list = field(default_factory=list)  # the warm-up's actions (RL)
+
+
+def distance_at(field: np.ndarray, grid: OccupancyGrid, x: float, y: float) -> float:
+    """Geodesic distance at a continuous position: its cell, or the nearest finite neighbour.
+
+    The collider (exact disc) admits positions whose grid cell centre is blocked; those take the
+    smallest distance of the cells around them.
+    """
+    j, i = grid.world_to_cell(x, y)
+    d = field[i, j]
+    if np.isfinite(d):
+        return float(d)
+    for r in (1, 2):
+        win = field[max(0, i - r) : i + r + 1, max(0, j - r) : j + r + 1]
+        fin = win[np.isfinite(win)]
+        if fin.size:
+            return float(fin.min())
+    return float("inf")
+
+
+def question_region(grid: OccupancyGrid, house: House, q: QuestionRecord) -> np.ndarray:
+    """A dataset question's target region (:func:`eqa.house.grid.target_region`)."""
+    t = q["target"]
+    return target_region(grid, house, t.get("object"), t["room"])
+
+
+def hash_id(qid: str, spawn) -> int:
+    """A stable integer for (question, spawn), to seed per-episode randomness."""
+    return zlib.crc32(f"{qid}|{spawn}".encode())
+
+
+class FeatureCache:
+    """Features of rendered views of one house, keyed by pose (rounded to 0.1 mm)."""
+
+    def __init__(self, renderer: Renderer, encoder: torch.nn.Module):
+        """Render with ``renderer`` (its house loaded), encode with ``encoder``."""
+        self.r, self.enc = renderer, encoder
+        self.cache: dict[tuple, torch.Tensor] = {}
+        self.rendered = 0
+
+    def __call__(self, poses: list) -> torch.Tensor:
+        """Features (len(poses), D) of the views from ``poses`` ([x, y, heading])."""
+        keys = [(round(p[0], 4), round(p[1], 4), int(p[2]) % N_HEADINGS) for p in poses]
+        missing = list(dict.fromkeys(k for k in keys if k not in self.cache))
+        if missing:
+            imgs = np.stack(
+                [
+                    self.r.render(
+                        x, y, h * 2 * math.pi / N_HEADINGS, depth=False, semantic=False
+                    ).rgb
+                    for x, y, h in missing
+                ]
+            )
+            for k, f in zip(missing, encode_rgb(self.enc, imgs), strict=True):
+                self.cache[k] = f
+            self.rendered += len(missing)
+        return torch.stack([self.cache[k] for k in keys])
+
+
+class RolloutWorker:
+    """Everything one process needs to run episodes: dataset, renderer, encoder, models."""
+
+    def __init__(self, data_dir, cnn_ckpt, vqa_ckpt, navigators: dict[str, str]):
+        """Load the dataset, the encoder, the answerer, a renderer and ``navigators`` (by row)."""
+        self.data_dir = Path(data_dir)
+        self.dataset = load_dataset(data_dir, check_houses=False)
+        enc, ck = load_encoder(cnn_ckpt)
+        self.size = ck["config"]["size"]
+        self.encoder = inference_encoder(enc)
+        self.vqa, _ = load_answerer(vqa_ckpt, self.dataset, Encoder.feature_dim(self.size))
+        self.renderer = Renderer(self.size)
+        self.models = {row: load_navigator(p, self.dataset)[0] for row, p in navigators.items()}
+        self.houses: dict[str, tuple[House, OccupancyGrid, Collider, Mesh]] = {}
+
+    def house(self, hid: str) -> tuple[House, OccupancyGrid, Collider, Mesh]:
+        """House, grid, collider and mesh of ``hid``, kept for the most recent houses."""
+        if hid not in self.houses:
+            if len(self.houses) >= HOUSE_CACHE:
+                self.houses.pop(next(iter(self.houses)))
+            house = load_house(house_path(self.data_dir, self.dataset, hid))
+            self.houses[hid] = (house, OccupancyGrid(house), Collider(house), house_mesh(house))
+        return self.houses[hid]
+
+    def run_bundle(self, bundle: dict) -> list[tuple[list[Episode], dict]]:
+        """Several house jobs sharing ``bundle["weights"]`` (sent once per worker, not per job)."""
+        for row, state in bundle.get("weights", {}).items():
+            self.models[row].load_state_dict(state)
+        return [self.run_house(j) for j in bundle["jobs"]]
+
+    def run_house(self, job: HouseJob) -> tuple[list[Episode], dict]:
+        """Run every (question, spawn, row) episode of one house; episodes and counters."""
+        house, grid, collider, mesh = self.house(job.house)
+        self.renderer.load(mesh)
+        feats = FeatureCache(self.renderer, self.encoder)
+        runs = self._plan(job)
+        agents = self._start_agents(job, runs)
+        by_row = {row: [e for e in runs if e.row == row] for row in job.rows}
+        self._warm_up(agents, by_row, feats, job.record)
+        self._act(agents, runs, feats, collider, job)
+        episodes = self._answer(runs, agents, feats, house, grid, job.record)
+        return episodes, {"rendered": feats.rendered, "steps": sum(len(e.actions) for e in runs)}
+
+    # -- phases ----------------------------------------------------------------------------------
+
+    def _plan(self, job: HouseJob) -> list[_Running]:
+        """The episodes, in (question, spawn, row) order, with their spawn and warm-up."""
+        by_id = {q["id"]: q for q in self.dataset["questions"][job.house]}
+        runs = []
+        for qid in job.questions:
+            q = by_id[qid]
+            n = len(q["expert"]["actions"])
+            for sp in job.spawns:
+                start = max(0, n - int(str(sp).lstrip("T")))
+                x, y, h = q["expert"]["poses"][start]
+                for row in job.rows:
+                    e = _Running(q=q, spawn=sp, row=row, start=start, pose=Pose(x, y, int(h)))
+                    e.poses = [[x, y, int(h)]]
+                    e.warmup = min(WARMUP, start) if row in self.models else 0
+                    k = start - e.warmup - 1  # the action before the first one the agent sees
+                    e.first_prev = q["expert"]["actions"][k] if k >= 0 else START
+                    runs.append(e)
+        return runs
+
+    def _start_agents(self, job: HouseJob, runs: list[_Running]) -> dict[str, Agent]:
+        """One agent per row, started on that row's episodes."""
+        qv = self.dataset["vocab"]["questions"]
+        agents = {}
+        for row in job.rows:
+            members = [e for e in runs if e.row == row]
+            ag = row_agent(row, self.models, job.seed, job.sample)
+            tokens = torch.from_numpy(question_tokens([e.q["question"] for e in members], qv))
+            first = [e.first_prev for e in members]
+            if isinstance(ag, RandomAgent):
+                seeds = [[job.seed, hash_id(e.q["id"], e.spawn)] for e in members]
+                ag.start(tokens, first, seeds)
+            elif isinstance(ag, ReplayAgent):
+                plans = [
+                    job.replays.get((e.q["id"], e.spawn, row), [])
+                    if row == "HumanNav"
+                    else e.q["expert"]["actions"][e.start :]
+                    for e in members
+                ]
+                ag.start(tokens, first, actions=plans)
+            else:
+                ag.start(tokens, first)
+            for slot, e in enumerate(members):
+                e.slot = slot
+            agents[row] = ag
+        return agents
+
+    @staticmethod
+    def _warm_up(agents: dict[str, Agent], by_row: dict, feats: FeatureCache, record: bool):
+        """Teacher-force the looking agents on the expert steps before their spawn."""
+        for w in range(WARMUP, 0, -1):
+            for row, ag in agents.items():
+                if not ag.needs_features:
+                    continue
+                sub = [e for e in by_row[row] if e.start - w >= 0]
+                if not sub:
+                    continue
+                f = feats([e.q["expert"]["poses"][e.start - w] for e in sub])
+                acts = [e.q["expert"]["actions"][e.start - w] for e in sub]
+                ag.step(np.array([e.slot for e in sub]), f, forced=np.array(acts))
+                if record:
+                    for e, fe, a in zip(sub, f, acts, strict=True):
+                        e.frames.append(fe)
+                        e.warm_actions.append(a)
+
+    @staticmethod
+    def _act(agents: dict[str, Agent], runs: list[_Running], feats, collider, job: HouseJob):
+        """Lockstep: every still-running episode takes one action per iteration."""
+        for _ in range(job.max_actions):
+            active = [e for e in runs if not e.done]
+            if not active:
+                break
+            for row, ag in agents.items():
+                sub = [e for e in active if e.row == row]
+                if not sub:
+                    continue
+                f = feats([e.poses[-1] for e in sub]) if ag.needs_features else None
+                acts = ag.step(np.array([e.slot for e in sub]), f)
+                for k, (e, a) in enumerate(zip(sub, acts, strict=True)):
+                    a = int(a)
+                    if job.record and f is not None:
+                        e.frames.append(f[k])
+                    e.actions.append(a)
+                    e.pose, _ = step_pose(e.pose, a, collider)
+                    e.poses.append([e.pose.x, e.pose.y, e.pose.heading])
+                    if a == STOP:
+                        e.stopped = e.done = True
+                    elif len(e.actions) >= job.max_actions:
+                        e.done = True
+
+    def _answer(self, runs, agents, feats, house, grid, record: bool) -> list[Episode]:
+        """Answer from the last 5 frames seen (expert frames before the spawn fill in)."""
+        if not runs:
+            return []
+        ds = self.dataset
+        last = []
+        for e in runs:
+            seen = e.poses[:-1] if e.stopped else e.poses
+            before = e.q["expert"]["poses"][max(0, e.start - N_FRAMES) : e.start]
+            frames = (before + seen)[-N_FRAMES:]
+            last.append([frames[0]] * (N_FRAMES - len(frames)) + frames)
+        f = feats([p for fr in last for p in fr]).reshape(len(runs), N_FRAMES, -1)
+        qv = ds["vocab"]["questions"]
+        tokens = torch.from_numpy(question_tokens([e.q["question"] for e in runs], qv))
+        with torch.no_grad():
+            scores = self.vqa(tokens, f)[0].numpy()
+        fields = {}
+        out = []
+        for e, sc in zip(runs, scores, strict=True):
+            q = e.q
+            if q["id"] not in fields:
+                fields[q["id"]] = grid.distance_to(question_region(grid, house, q))
+            ep = Episode(
+                question=q["id"],
+                spawn=str(e.spawn),
+                row=e.row,
+                poses=e.poses,
+                actions=e.actions,
+                stopped=e.stopped,
+                distances=[distance_at(fields[q["id"]], grid, p[0], p[1]) for p in e.poses],
+                rooms=[grid.room_at(p[0], p[1]) for p in e.poses],
+                target_room=int(q["target"]["room"]),
+                scores=sc,
+                answer=ds["vocab"]["answers"][q["answer"]],
+            )
+            if record:
+                ag = agents[e.row]
+                ep.record = {
+                    "frames": torch.stack(e.frames) if e.frames else None,
+                    "actions": e.warm_actions + e.actions,
+                    "first_prev": e.first_prev,
+                    "warmup": e.warmup,
+                    "hierarchy": ag.hierarchy(e.slot) if hasattr(ag, "hierarchy") else None,
+                    "tokens": encode_question(q["question"], qv),
+                }
+            out.append(ep)
+        return out
