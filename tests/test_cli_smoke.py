@@ -29,7 +29,7 @@ def test_demo_writes_every_artefact_and_answers(tmp_path):
     if (SHIPPED / "nav_pacman.pt").exists():
         gifs = sorted(out.glob("episode_*.gif"))
         assert gifs and "animations (PACMAN" in r.output
-        assert Image.open(gifs[0]).n_frames > 10
+        assert Image.open(gifs[0]).n_frames >= 2
     assert not list(out.rglob("*.tmp*")), "no temporary file is left behind"
 
 

@@ -126,3 +126,12 @@ def test_cli_build_and_stats(tiny, tmp_path):
     assert r.exit_code == 2 and "unknown preset" in r.output
     r = runner.invoke(app, ["dataset", "stats", str(tmp_path / "none")])
     assert r.exit_code == 2 and "eqa dataset build" in r.output
+
+
+def test_stats_report_the_margin_and_the_entropy_of_the_final_set(tiny):
+    r = runner.invoke(app, ["dataset", "stats", str(tiny), "--json"])
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.stdout)
+    assert s["target_margin_m"] == load_config("tiny").target_margin
+    assert s["kept_min_entropy"] >= 0.5
+    assert "low answer entropy (final set)" in s["filters"]

@@ -106,21 +106,39 @@ def test_metrics_of_an_agent_that_only_passed_through_the_target_room():
     assert m["mean_rank"] == 3.0 and m["accuracy"] == 0.0
 
 
-def test_the_expert_end_pose_is_inside_the_target_region(tiny):
-    from eqa.data.format import house_path, load_dataset
+def test_the_expert_ends_inside_the_target_region_and_one_step_out_is_not(tiny):
+    from eqa.data.format import house_path, load_dataset, target_margin
     from eqa.house.grid import OccupancyGrid
     from eqa.house.model import load_house
+    from eqa.params import AGENT
+    from eqa.sim.agent import FORWARD, TURN_LEFT, Collider, Pose, step_pose
 
     d = load_dataset(tiny)
-    hid = next(h for h in sorted(d["questions"]) if d["questions"][h])
-    house = load_house(house_path(tiny, d, hid))
-    grid = OccupancyGrid(house)
-    for q in d["questions"][hid]:
-        field = grid.distance_to(question_region(grid, house, q))
-        x, y, _ = q["expert"]["poses"][-1]
-        assert distance_at(field, grid, x, y) == 0.0
-        x0, y0, _ = q["expert"]["poses"][0]
-        assert distance_at(field, grid, x0, y0) > 0.0
+    margin = target_margin(d)
+    stepped_out = 0
+    for hid in sorted(h for h in d["questions"] if d["questions"][h]):
+        house = load_house(house_path(tiny, d, hid))
+        grid, collider = OccupancyGrid(house), Collider(house)
+        for q in d["questions"][hid]:
+            field = grid.distance_to(question_region(grid, house, q, margin))
+            x, y, h = q["expert"]["poses"][-1]
+            assert distance_at(field, grid, x, y) == 0.0, q["id"]
+            x0, y0, _ = q["expert"]["poses"][0]
+            assert distance_at(field, grid, x0, y0) > 0.0
+            # Back away from the view until one forward step has left the region: d_T > 0.
+            pose = Pose(x, y, int(h))
+            for _ in range(20):  # turn around
+                pose, _ = step_pose(pose, TURN_LEFT, collider)
+            for _ in range(10):
+                pose, hit = step_pose(pose, FORWARD, collider)
+                if hit:
+                    break
+                d_t = distance_at(field, grid, pose.x, pose.y)
+                if d_t > 0:
+                    assert d_t <= AGENT.forward_step + 0.15  # just outside, not far
+                    stepped_out += 1
+                    break
+    assert stepped_out > 0
 
 
 def test_reinforce_raises_the_log_probability_of_a_rewarded_action():

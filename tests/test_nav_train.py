@@ -3,6 +3,7 @@
 import json
 import shutil
 
+import pytest
 from typer.testing import CliRunner
 
 from eqa.cli.main import app
@@ -93,3 +94,35 @@ def test_humannav_row_reads_recorded_demonstrations(tiny, tiny_run, tmp_path):
     human = json.loads(r.stdout)["rows"]["HumanNav"]
     assert set(human) == {"T10"} and human["T10"]["episodes"] == 1
     assert human["T10"]["d_T"] == 0.0 and human["T10"]["stop"] == 1.0
+
+
+def test_spawns_come_from_the_dataset_and_short_paths_are_skipped(tiny, tiny_run, tmp_path):
+    from eqa.data.format import load_dataset, save_dataset
+    from eqa.evaluate.nav import eval_nav
+
+    # Expert paths are drawn from far sources, so no tiny path is shorter than 50 actions:
+    # cut some test paths to their last 30 actions (the tail of a shortest path is one too).
+    data = tmp_path / "data"
+    shutil.copytree(tiny, data)
+    d = load_dataset(data)
+    test = [q for h in sorted(d["splits"]["test"]) for q in d["questions"].get(h, [])]
+    for q in test[::2]:
+        e = q["expert"]
+        e["actions"], e["poses"] = e["actions"][-30:], e["poses"][-31:]
+        e["spawns"] = {"T10": 20, "T30": 0}
+    short = len(test[::2])
+    d.pop("fingerprint")
+    save_dataset(d, data / "dataset.json")
+    res = eval_nav(data, tiny_run, "test", rows=["ShortestPath+VQA", "Forward-only"], workers=1)
+    assert res["spawns_skipped"] == {"T10": 0, "T30": 0, "T50": short}
+    cell = res["rows"]["ShortestPath+VQA"]["T50"]
+    assert cell["episodes"] == len(test) - short and cell["spawns_skipped"] == short
+    assert cell["actions"] == 50.0  # the expert walks exactly the 50 actions it has left
+    assert res["rows"]["ShortestPath+VQA"]["T30"]["episodes"] == len(test)
+    assert any("T-50" in n and "left out" in n for n in res["notes"])
+    for row in res["rows"].values():
+        for c in row.values():
+            assert {"d_0", "d_goal_center", "spawns_skipped"} <= set(c)
+            assert c["d_goal_center"] > 0  # the centre lies inside the object
+    sp = res["rows"]["ShortestPath+VQA"]["T10"]
+    assert sp["d_T"] == 0.0 and sp["d_0"] == pytest.approx(sp["d_delta"])

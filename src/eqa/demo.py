@@ -108,7 +108,7 @@ def answer_questions(out: Path, seed: int = 1, shown: int = 8, progress=None) ->
     answers = {v: k for k, v in d["vocab"]["answers"].items()}
     scores = {}
     for name in ("vqa", "blind"):
-        model, _ = load_answerer(SHIPPED / f"{name}.pt", d, feats.shape[-1])
+        model, _ = load_answerer(SHIPPED / f"{name}.pt", d, feats.shape[-1], kind=name)
         scores[name] = predict_answers(model, t["tokens"], feats)
     truth = t["answers"]
     rows = [

@@ -8,9 +8,11 @@ the permissions of a plain ``open`` (the user's umask), not ``mkstemp``'s 0600.
 
 from __future__ import annotations
 
+import functools
+import inspect
 import os
 import secrets
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -53,3 +55,56 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+class FolderInUse(RuntimeError):
+    """Another process is writing into the same output folder."""
+
+
+@contextmanager
+def folder_lock(folder: str | os.PathLike, what: str) -> Iterator[Path]:
+    """Hold an exclusive OS lock on ``folder`` (created) while writing into it.
+
+    A second writer fails at once with :class:`FolderInUse`, naming the holder's process and
+    command; the lock goes with the process however it ends (``kill -9`` included), so a stale
+    lock never blocks anyone. ``what`` describes the holder for that message.
+    """
+    import fcntl
+    import time
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / ".eqa.lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 1000).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise FolderInUse(
+            f"{folder} is in use by {holder}; wait for it to finish, or write somewhere else"
+        ) from None
+    try:
+        os.ftruncate(fd, 0)
+        stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+        os.pwrite(fd, f"pid {os.getpid()} ({what}, since {stamp})".encode(), 0)
+        yield folder
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def locked(arg: str, what: str) -> Callable:
+    """Decorator: hold :func:`folder_lock` on the folder given as argument ``arg`` for the call."""
+
+    def decorate(fn: Callable) -> Callable:
+        sig = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def wrapper(*args, **kwargs):
+            folder = sig.bind(*args, **kwargs).arguments[arg]
+            with folder_lock(folder, what):
+                return fn(*args, **kwargs)
+
+        return wrapper
+
+    return decorate

@@ -44,8 +44,23 @@ def _start(factory: Callable[..., Any], kwargs: dict[str, Any]) -> None:
     global _worker
     # The parent handles Ctrl-C and terminates the pool; workers must not print tracebacks.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
     torch.set_num_threads(1)
     _worker = factory(**kwargs)
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to end this worker quietly (SIGTERM) when its parent dies, ``kill -9`` included.
+
+    Orphaned pool workers otherwise wake up to a closed pipe and print BrokenPipe tracebacks.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
 
 
 def _call(task: tuple[Callable[[Any, Any], Any], Any]) -> Any:

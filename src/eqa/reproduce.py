@@ -15,13 +15,14 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from eqa.fileio import atomic_write_text
+from eqa.fileio import atomic_write_text, locked
 from eqa.models.nav import MODELS
 from eqa.progress import silent
 
 DATASET_PRESET = {"tiny": "tiny", "cpu": "eqa-v1", "paper": "eqa-v1"}
 
 
+@locked("out", "eqa reproduce")
 def reproduce(
     preset: str,
     out,

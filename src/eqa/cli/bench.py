@@ -14,7 +14,7 @@ app = typer.Typer(help="Benchmarks (results go to docs/BENCHMARKS.md).", no_args
 @app.command()
 def houses(
     n: int = typer.Option(767, "--n", min=1, help="Houses to generate (767: the paper's count)."),
-    seed: int = typer.Option(0, "--seed", help="Seed."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed."),
     workers: int = typer.Option(min(2, os.cpu_count() or 1), "--workers", min=1),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -30,6 +32,55 @@ def progress_bar(description: str, total: int) -> Iterator:
     ) as bar:
         task = bar.add_task(description, total=total)
         yield lambda k=1: bar.advance(task, k)
+
+
+def _under_a_file(path: Path) -> Path | None:
+    for parent in [path, *path.parents]:
+        if parent.exists() and not parent.is_dir():
+            return parent
+    return None
+
+
+def out_file(path: Path | None) -> Path | None:
+    """Option callback for an output file: its folder must exist; it must not be a folder."""
+    if path is None:
+        return path
+    if path.is_dir():
+        raise typer.BadParameter(f"{path} is a folder; give a file name")
+    blocker = _under_a_file(path.parent)
+    if blocker is not None:
+        raise typer.BadParameter(f"{path} lies under {blocker}, which is a file, not a folder")
+    if not path.parent.exists():
+        raise typer.BadParameter(f"folder {path.parent} does not exist; create it first")
+    return path
+
+
+def out_folder(path: Path | None) -> Path | None:
+    """Option callback for an output folder (created as needed): not a file, not under one."""
+    if path is None:
+        return path
+    blocker = _under_a_file(path)
+    if blocker == path:
+        raise typer.BadParameter(f"{path} is a file; give a folder")
+    if blocker is not None:
+        raise typer.BadParameter(f"{path} lies under {blocker}, which is a file, not a folder")
+    return path
+
+
+def finite(value: float | None) -> float | None:
+    """Option callback: a finite number (not nan or inf)."""
+    if value is not None and not math.isfinite(value):
+        raise typer.BadParameter(f"must be a finite number, got {value}")
+    return value
+
+
+def user_errors() -> tuple[type[BaseException], ...]:
+    """The errors a command reports as one clear line (exit 2) instead of a traceback."""
+    from eqa.data.format import DatasetFormatError
+    from eqa.fileio import FolderInUse
+    from eqa.house.model import HouseFormatError
+
+    return (ValueError, FileNotFoundError, DatasetFormatError, FolderInUse, HouseFormatError)
 
 
 def emit_json(obj: Any) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from eqa.cli.common import console, emit_json, fail, progress_bar
+from eqa.cli.common import console, emit_json, fail, finite, out_file, out_folder, progress_bar
 
 app = typer.Typer(
     help="EQA datasets: questions, entropy filter, expert paths.", no_args_is_help=True
@@ -17,11 +17,21 @@ app = typer.Typer(
 
 @app.command()
 def build(
-    out: Path = typer.Option(..., "--out", help="Folder for houses/, work/ and dataset.json."),
+    out: Path = typer.Option(
+        ..., "--out", callback=out_folder, help="Folder for houses/, work/ and dataset.json."
+    ),
     preset: str = typer.Option("eqa-v1", "--preset", help="tiny, eqa-v1 or eqa-full."),
-    seed: int = typer.Option(0, "--seed", help="Seed of houses, questions and expert sources."),
+    seed: int = typer.Option(
+        0, "--seed", min=0, help="Seed of houses, questions and expert sources."
+    ),
     houses: int | None = typer.Option(
         None, "--houses", min=3, help="Override the preset's house count (splits in proportion)."
+    ),
+    target_margin: float | None = typer.Option(
+        None,
+        "--target-margin",
+        callback=finite,
+        help="Target region around the object, metres (preset's).",
     ),
     workers: int = typer.Option(min(2, os.cpu_count() or 1), "--workers", min=1),
 ) -> None:
@@ -30,13 +40,18 @@ def build(
     from eqa.data.config import load_config
 
     try:
-        cfg = load_config(preset, seed, houses)
+        cfg = load_config(preset, seed, houses, target_margin)
     except ValueError as e:
         raise fail(str(e)) from None
     console.print(
         f"building {cfg.preset}: {cfg.houses} houses {cfg.splits}, types {cfg.types}, seed {seed}"
     )
     s = build_dataset(cfg, out, workers=workers, progress=progress_bar)
+    if s["houses_regenerated"]:
+        console.print(
+            f"{s['houses_regenerated']} house files differed from what seed {seed} gives "
+            "(edited?): regenerated from the seed"
+        )
     console.print(
         f"{s['questions']} questions ({', '.join(f'{k} {v}' for k, v in s['by_type'].items())}) "
         f"written to {out}/dataset.json; see `eqa dataset stats {out}`"
@@ -87,7 +102,9 @@ def stats(
 @app.command()
 def show(
     folder: Path = typer.Argument(..., help="A dataset folder (holding dataset.json)."),
-    out: Path = typer.Option(Path("questions.png"), "--out", help="PNG to write."),
+    out: Path = typer.Option(
+        Path("questions.png"), "--out", callback=out_file, help="PNG to write."
+    ),
     n: int = typer.Option(
         3, "--n", min=1, max=12, help="How many questions (one of each type first)."
     ),
@@ -104,5 +121,8 @@ def show(
         raise fail(str(e)) from None
     if split not in d["splits"]:
         raise fail(f"unknown split {split!r}: use train, val or test")
-    chosen = save_examples(folder, d, out, n=n, split=split, ids=qid)
+    try:
+        chosen = save_examples(folder, d, out, n=n, split=split, ids=qid)
+    except ValueError as e:
+        raise fail(str(e)) from None
     console.print(f"{len(chosen)} questions ({', '.join(chosen)}) drawn to {out}")

@@ -8,11 +8,13 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from eqa.cli.common import console, progress_bar
+from eqa.cli.common import console, out_folder, progress_bar
 
 
 def demo(
-    out: Path = typer.Option(Path("demo_out"), "--out", help="Folder for everything it writes."),
+    out: Path = typer.Option(
+        Path("demo_out"), "--out", callback=out_folder, help="Folder for everything it writes."
+    ),
 ) -> None:
     """Generate a few houses, draw their maps and meshes, and walk an agent through one."""
     from eqa.demo import answer_questions, make_houses, navigate, random_walk
@@ -79,5 +81,11 @@ def print_short_table(res: dict) -> None:
         ("accuracy", lambda v: f"{100 * v:.0f}%"),
     )
     for row, cells in res["rows"].items():
-        t.add_row(row, *(" / ".join(fmt(cells[s][k]) for s in SPAWNS) for k, fmt in cols))
+        t.add_row(
+            row,
+            *(
+                " / ".join(fmt(cells[s][k]) if s in cells else "-" for s in SPAWNS)
+                for k, fmt in cols
+            ),
+        )
     Console(stderr=True, width=max(console.width, 160)).print(t)

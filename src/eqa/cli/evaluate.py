@@ -8,7 +8,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from eqa.cli.common import console, emit_json, fail, progress_bar
+from eqa.cli.common import console, emit_json, fail, out_folder, progress_bar, user_errors
 
 app = typer.Typer(help="Evaluate models with the paper's metrics.", no_args_is_help=True)
 
@@ -26,7 +26,6 @@ def vqa(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """ShortestPath+VQA: answering from the last 5 expert frames, beside the blind model."""
-    from eqa.data.format import DatasetFormatError
     from eqa.evaluate.vqa import eval_vqa, mean_and_spread
 
     if split not in ("train", "val", "test", "all"):
@@ -34,7 +33,7 @@ def vqa(
     runs = ckpt or [None]
     try:
         results = [eval_vqa(data, r, split, progress=progress_bar) for r in runs]
-    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
+    except user_errors() as e:
         raise fail(str(e)) from None
     out = dict(results[0])
     if len(results) > 1:
@@ -79,22 +78,23 @@ def nav(
     ),
     split: str = typer.Option("test", "--split", help="train, val or test."),
     max_questions: int | None = typer.Option(
-        None, "--max-questions", help="Only the first N questions (houses in order)."
+        None, "--max-questions", min=1, help="Only the first N questions (houses in order)."
     ),
     row: list[str] = typer.Option([], "--row", help="Only these rows (repeatable)."),
-    workers: int | None = typer.Option(None, "--workers", help="Processes (one per core)."),
-    out: Path | None = typer.Option(None, "--out", help="Also write table.md and table.json here."),
+    workers: int | None = typer.Option(None, "--workers", min=1, help="Processes (one per core)."),
+    out: Path | None = typer.Option(
+        None, "--out", callback=out_folder, help="Also write table.md and table.json here."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """The paper's table: navigate from T-10 / T-30 / T-50, then answer from the last 5 frames."""
-    from eqa.data.format import DatasetFormatError
     from eqa.evaluate.nav import eval_nav, write_results
 
     try:
         result = eval_nav(
             data, ckpt, split, max_questions, row or None, workers, progress=progress_bar
         )
-    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
+    except user_errors() as e:
         raise fail(str(e)) from None
     if out is not None:
         write_results(result, out)
@@ -109,7 +109,8 @@ def print_nav_table(result: dict) -> None:
     from eqa.evaluate.nav import PAPER, SPAWNS
     from eqa.evaluate.nav import format_cell as fmt
 
-    cols = (("d_T", "d_T", False), ("d_delta", "d_Δ", False), ("d_min", "d_min", False),
+    cols = (("d_0", "d_0", False), ("d_T", "d_T", False), ("d_delta", "d_Δ", False),
+            ("d_min", "d_min", False),
             ("r_T", "%r_T", True), ("r_e", "%r_e", True), ("stop", "%stop", True),
             ("mean_rank", "MR", False), ("accuracy", "acc", True))  # fmt: skip
     t = Table(

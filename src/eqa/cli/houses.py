@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from eqa.cli.common import console, emit_json, fail, progress_bar
+from eqa.cli.common import console, emit_json, fail, out_file, out_folder, progress_bar
 from eqa.house.model import HouseFormatError, load_house
 
 app = typer.Typer(
@@ -25,9 +25,11 @@ def _load(path: Path):
 
 @app.command()
 def generate(
-    out: Path = typer.Option(..., "--out", help="Folder to write one JSON file per house into."),
+    out: Path = typer.Option(
+        ..., "--out", callback=out_folder, help="Folder to write one JSON file per house into."
+    ),
     n: int = typer.Option(10, "--n", min=1, help="Number of houses."),
-    seed: int = typer.Option(0, "--seed", help="Seed; house i of a seed never changes."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed; house i of a seed never changes."),
     workers: int = typer.Option(
         min(2, os.cpu_count() or 1), "--workers", min=1, help="Worker processes."
     ),
@@ -39,7 +41,8 @@ def generate(
     with progress_bar("generating houses", n) as advance:
         counts = write_houses(seed, n, out, workers=workers, force=force, progress=advance)
     console.print(
-        f"{counts['written']} houses written, {counts['kept']} kept, in {out} "
+        f"{counts['written']} houses written, {counts['kept']} kept, "
+        f"{counts['regenerated']} regenerated (differed from their seed), in {out} "
         f"(show one with `eqa houses show {out}/s{seed}_00000.json --out map.png`)"
     )
 
@@ -93,7 +96,7 @@ def stats(
 @app.command()
 def show(
     file: Path = typer.Argument(..., help="A house JSON file."),
-    out: Path = typer.Option(Path("map.png"), "--out", help="PNG to write."),
+    out: Path = typer.Option(Path("map.png"), "--out", callback=out_file, help="PNG to write."),
     free: bool = typer.Option(False, "--free", help="Shade cells the agent cannot stand in."),
 ) -> None:
     """Draw a top-down map: rooms named, walls, doors, objects drawn and labelled."""
@@ -108,7 +111,9 @@ def show(
 @app.command()
 def export(
     file: Path = typer.Argument(..., help="A house JSON file."),
-    out: Path = typer.Option(Path("house.glb"), "--out", help="GLB file to write."),
+    out: Path = typer.Option(
+        Path("house.glb"), "--out", callback=out_file, help="GLB file to write."
+    ),
     ceiling: bool = typer.Option(False, "--ceiling", help="Include ceilings (hide the inside)."),
 ) -> None:
     """Export the house mesh as binary glTF with vertex colours and semantic ids."""

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from eqa.cli import bench, dataset, demo, evaluate, houses, sim, train
+from eqa.cli.common import out_folder
 
 app = typer.Typer(
     help="Embodied Question Answering on procedurally generated houses, on a CPU.",
@@ -25,24 +26,25 @@ app.command(name="demo")(demo.demo)
 @app.command()
 def reproduce(
     preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
-    out: Path | None = typer.Option(None, "--out", help="Results folder (default results/PRESET)."),
+    out: Path | None = typer.Option(
+        None, "--out", callback=out_folder, help="Results folder (default results/PRESET)."
+    ),
     data: Path | None = typer.Option(
         None, "--data", help="Use (or build) the dataset here instead of OUT/data."
     ),
-    seed: int = typer.Option(0, "--seed"),
+    seed: int = typer.Option(0, "--seed", min=0),
     houses: int | None = typer.Option(None, "--houses", min=3, help="Override the house count."),
     as_json: bool = typer.Option(False, "--json", help="Print the table's JSON on stdout."),
 ) -> None:
     """Every stage from houses to the paper's table, resumable; writes OUT/table.md and .json."""
-    from eqa.cli.common import console, emit_json, fail, progress_bar
+    from eqa.cli.common import console, emit_json, fail, progress_bar, user_errors
     from eqa.cli.evaluate import print_nav_table
-    from eqa.data.format import DatasetFormatError
     from eqa.reproduce import reproduce as run
 
     out = out or Path("results") / preset
     try:
         result = run(preset, out, data, seed, houses, progress=progress_bar, log=console.print)
-    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
+    except user_errors() as e:
         raise fail(str(e)) from None
     if as_json:
         emit_json(result)

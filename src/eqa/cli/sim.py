@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from eqa.cli.common import console, fail
+from eqa.cli.common import console, fail, finite, out_file
 from eqa.house.model import HouseFormatError, load_house
 
 app = typer.Typer(help="The simulator: egocentric RGB, depth and semantics.", no_args_is_help=True)
@@ -16,11 +16,13 @@ app = typer.Typer(help="The simulator: egocentric RGB, depth and semantics.", no
 @app.command()
 def snapshot(
     file: Path = typer.Argument(..., help="A house JSON file."),
-    x: float = typer.Option(..., "--x", help="Camera x (m)."),
-    y: float = typer.Option(..., "--y", help="Camera y (m)."),
-    yaw: float = typer.Option(0.0, "--yaw", help="Heading in degrees, counter-clockwise from +x."),
+    x: float = typer.Option(..., "--x", callback=finite, help="Camera x (m)."),
+    y: float = typer.Option(..., "--y", callback=finite, help="Camera y (m)."),
+    yaw: float = typer.Option(
+        0.0, "--yaw", callback=finite, help="Heading in degrees, counter-clockwise from +x."
+    ),
     size: int = typer.Option(224, "--size", min=8, max=4096, help="Image side in pixels."),
-    out: Path = typer.Option(Path("view.png"), "--out", help="PNG to write."),
+    out: Path = typer.Option(Path("view.png"), "--out", callback=out_file, help="PNG to write."),
 ) -> None:
     """Render the view from a pose: RGB, depth and semantic side by side, labelled."""
     from eqa.house.mesh import house_mesh

@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from eqa.cli.common import console, emit_json, fail, progress_bar
+from eqa.cli.common import console, emit_json, fail, out_folder, progress_bar, user_errors
 
 app = typer.Typer(
     help="Train the paper's models (presets: tiny, cpu, paper).", no_args_is_help=True
@@ -22,11 +22,9 @@ def _train(
     summary: Callable[[dict], str],
 ) -> None:
     """Build the stage's config, train, print the metrics; errors become one clear line."""
-    from eqa.data.format import DatasetFormatError
-
     try:
         m = train(config())
-    except (ValueError, FileNotFoundError, DatasetFormatError) as e:
+    except user_errors() as e:
         raise fail(str(e)) from None
     if as_json:
         emit_json(m)
@@ -37,11 +35,11 @@ def _train(
 def cnn(
     data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
     run: Path = typer.Option(
-        Path("runs/cpu"), "--run", help="Run folder for checkpoints and logs."
+        Path("runs/cpu"), "--run", callback=out_folder, help="Run folder for checkpoints and logs."
     ),
     preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
-    seed: int = typer.Option(0, "--seed"),
-    epochs: int | None = typer.Option(None, "--epochs", help="Override the preset."),
+    seed: int = typer.Option(0, "--seed", min=0),
+    epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """Multitask pretraining (segmentation, depth, RGB); writes RUN/cnn.pt and a picture."""
@@ -63,14 +61,16 @@ def cnn(
 @app.command()
 def vqa(
     data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
-    run: Path = typer.Option(Path("runs/cpu"), "--run", help="Run folder (holding cnn.pt)."),
+    run: Path = typer.Option(
+        Path("runs/cpu"), "--run", callback=out_folder, help="Run folder (holding cnn.pt)."
+    ),
     preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
     model: str = typer.Option("vqa", "--model", help="vqa (question + frames) or blind."),
-    seed: int = typer.Option(0, "--seed"),
+    seed: int = typer.Option(0, "--seed", min=0),
     cnn_ckpt: Path | None = typer.Option(
         None, "--cnn", help="Pretrained CNN (default RUN/cnn.pt)."
     ),
-    epochs: int | None = typer.Option(None, "--epochs", help="Override the preset."),
+    epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """Train the VQA model on the last 5 expert frames (or the blind model); RUN/{vqa,blind}.pt."""
@@ -94,13 +94,15 @@ def vqa(
 @app.command()
 def nav(
     data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
-    run: Path = typer.Option(Path("runs/cpu"), "--run", help="Run folder (holding cnn.pt)."),
+    run: Path = typer.Option(
+        Path("runs/cpu"), "--run", callback=out_folder, help="Run folder (holding cnn.pt)."
+    ),
     model: str = typer.Option(
         "pacman", "--model", help="reactive, lstm, reactive-q, lstm-q or pacman."
     ),
     preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
-    seed: int = typer.Option(0, "--seed"),
-    epochs: int | None = typer.Option(None, "--epochs", help="Override the preset."),
+    seed: int = typer.Option(0, "--seed", min=0),
+    epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """Imitation learning of a navigator on the expert paths; writes RUN/nav_MODEL.pt."""
@@ -122,12 +124,17 @@ def nav(
 def rl(
     data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
     run: Path = typer.Option(
-        Path("runs/cpu"), "--run", help="Run folder (cnn.pt, vqa.pt, nav_pacman.pt)."
+        Path("runs/cpu"),
+        "--run",
+        callback=out_folder,
+        help="Run folder (cnn.pt, vqa.pt, nav_pacman.pt).",
     ),
     preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
-    seed: int = typer.Option(0, "--seed"),
-    iterations: int | None = typer.Option(None, "--iterations", help="Override the preset."),
-    workers: int | None = typer.Option(None, "--workers", help="Rollout processes (one per core)."),
+    seed: int = typer.Option(0, "--seed", min=0),
+    iterations: int | None = typer.Option(None, "--iterations", min=1, help="Override the preset."),
+    workers: int | None = typer.Option(
+        None, "--workers", min=1, help="Rollout processes (one per core)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """REINFORCE fine-tuning of PACMAN with live rollouts; writes RUN/nav_pacman-rl.pt."""

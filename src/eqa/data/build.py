@@ -1,4 +1,7 @@
-"""Building a dataset: houses -> questions -> entropy filter -> expert paths -> dataset.json.
+"""Building a dataset: houses -> questions -> filters -> expert paths -> dataset.json.
+
+The filters: uniqueness and the other per-question ones, the entropy filter, the per-house cap,
+and the entropy filter once more on the final set (after the cap and the expert stage).
 
 Every stage writes its result per house under ``DIR/work/`` (atomically, tagged with the config's
 fingerprint), so an interrupted build resumes where it stopped and a finished stage is never
@@ -18,10 +21,10 @@ from typing import Any
 import numpy as np
 
 from eqa.data.config import DatasetConfig
-from eqa.data.format import assemble, save_dataset
+from eqa.data.format import assemble, house_digest, save_dataset
 from eqa.expert.paths import house_experts
 from eqa.expert.viewpoint import VIEW_SIZE
-from eqa.fileio import atomic_write_text
+from eqa.fileio import atomic_write_text, locked
 from eqa.house.generate import house_filename, write_houses
 from eqa.house.model import load_house
 from eqa.parallel import imap
@@ -38,6 +41,7 @@ def _read_cache(path: Path, fingerprint: str) -> dict | None:
     return d if d.get("fingerprint") == fingerprint else None
 
 
+@locked("out", "eqa dataset build")
 def build_dataset(
     cfg: DatasetConfig,
     out: str | os.PathLike,
@@ -58,8 +62,10 @@ def build_dataset(
     fp = cfg.fingerprint()
     houses_dir = out / "houses"
     with bar("houses", cfg.houses) as advance:
-        write_houses(cfg.seed, cfg.houses, houses_dir, workers=workers, progress=advance)
+        counts = write_houses(cfg.seed, cfg.houses, houses_dir, workers=workers, progress=advance)
     paths = [houses_dir / house_filename(cfg.seed, i) for i in range(cfg.houses)]
+    # Per-house caches are keyed by the config and by the house file they were computed from.
+    digests = {p.stem: house_digest(p) for p in paths}
 
     # 1. Candidate questions per house (fast; cached so that a resume skips it).
     candidates: dict[str, list[Question]] = {}
@@ -67,10 +73,11 @@ def build_dataset(
     with bar("questions", cfg.houses) as advance:
         for p in paths:
             cache = out / "work" / "questions" / p.name
-            d = _read_cache(cache, fp)
+            key = f"{fp}:{digests[p.stem]}"
+            d = _read_cache(cache, key)
             if d is None:
                 qs, rm = house_questions(load_house(p), cfg.question_types, cfg.seed)
-                d = {"fingerprint": fp, "questions": [q.to_dict() for q in qs], "removed": rm}
+                d = {"fingerprint": key, "questions": [q.to_dict() for q in qs], "removed": rm}
                 atomic_write_text(cache, json.dumps(d))
             candidates[p.stem] = [Question(**q) for q in d["questions"]]
             removed.update(d["removed"])
@@ -84,7 +91,9 @@ def build_dataset(
     removed["per-house cap"] += len(kept) - sum(len(v) for v in selected.values())
 
     # 3. Expert targets and paths per house, in worker processes.
-    jobs = [(str(p), [q.to_dict() for q in selected.get(p.stem, [])]) for p in paths]
+    jobs = [
+        (str(p), digests[p.stem], [q.to_dict() for q in selected.get(p.stem, [])]) for p in paths
+    ]
     experts: dict[str, dict] = {}
     with bar("expert paths", len(jobs)) as advance:
         for hid, res in imap(ExpertWorker.house, jobs, workers, ExpertWorker, cfg=cfg, out=out):
@@ -93,9 +102,19 @@ def build_dataset(
     for res in experts.values():
         removed.update(r["dropped"] for r in res.values() if "dropped" in r)
 
+    # 4. The entropy filter once more, on the final set: the cap and the expert stage removed
+    # questions, so a string that passed over all candidates may fail over what is kept.
+    final = [
+        q for qs in selected.values() for q in qs if "dropped" not in experts[q.house].get(q.id, {})
+    ]
+    kept_final, final_removed = entropy_filter(final, cfg.min_entropy, cfg.min_count)
+    removed.update({f"{k} (final set)": v for k, v in final_removed.items()})
+    keep = {q.id for q in kept_final}
+    selected = {h: [q for q in qs if q.id in keep] for h, qs in selected.items()}
+
     dataset = assemble(cfg, [load_house(p) for p in paths], selected, experts, dict(removed))
     save_dataset(dataset, out / "dataset.json")
-    return dataset["summary"]
+    return {**dataset["summary"], "houses_regenerated": counts["regenerated"]}
 
 
 def _sample_per_house(questions: list[Question], cfg: DatasetConfig) -> dict[str, list[Question]]:
@@ -126,10 +145,10 @@ class ExpertWorker:
         self.cfg, self.fingerprint, self.out = cfg, cfg.fingerprint(), Path(out)
         self.renderer = Renderer(VIEW_SIZE)
 
-    def house(self, job: tuple[str, list[dict]]) -> tuple[str, dict]:
+    def house(self, job: tuple[str, str, list[dict]]) -> tuple[str, dict]:
         """Targets and paths for one house's selected questions (cached per house)."""
-        path, questions = Path(job[0]), job[1]
-        key = f"{self.fingerprint}:" + ",".join(q["id"] for q in questions)
+        path, digest, questions = Path(job[0]), job[1], job[2]
+        key = f"{self.fingerprint}:{digest}:" + ",".join(q["id"] for q in questions)
         cache = self.out / "work" / "expert" / path.name
         d = _read_cache(cache, key)
         if d is None:

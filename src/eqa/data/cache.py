@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from eqa.data.format import DatasetRecord, house_path
-from eqa.fileio import atomic_write_text
+from eqa.fileio import atomic_write_text, locked
 from eqa.house.grid import OccupancyGrid
 from eqa.house.mesh import house_mesh
 from eqa.house.model import load_house
@@ -73,6 +73,7 @@ def frame_poses(
     return poses
 
 
+@locked("out", "frame cache")
 def build_frames(
     data_dir,
     dataset: DatasetRecord,
@@ -138,6 +139,7 @@ def question_frames(poses: list, n: int = N_FRAMES) -> list:
     return poses[-n - 1 : -1]
 
 
+@locked("out", "feature cache")
 def build_features(
     data_dir,
     dataset: DatasetRecord,

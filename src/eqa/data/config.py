@@ -8,9 +8,11 @@ import tomllib
 from dataclasses import asdict, dataclass, replace
 from importlib import resources
 
+from eqa.house.grid import TARGET_MARGIN
 from eqa.questions.engine import PRESET_TYPES
 
-BUILD_VERSION = 2  # bump when the build's code changes what it writes (2: preposition views)
+BUILD_VERSION = 3  # bump when the build's code changes what it writes
+# 2: preposition views; 3: target margin, best views inside the target region, final entropy filter
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,10 @@ class DatasetConfig:
     """Entropy filter: minimum normalised entropy of a question string's answers."""
     min_count: int = 4
     """Entropy filter: minimum number of times a question string occurs."""
+    target_margin: float = TARGET_MARGIN
+    """Target region: free cells of the object's room within this distance of its box (m). The
+    best view is chosen inside it, so the expert ends at distance 0; d_T, d_min and the RL and env
+    rewards measure to it."""
 
     @property
     def question_types(self) -> tuple[str, ...]:
@@ -55,8 +61,10 @@ def presets() -> dict[str, dict]:
     return tomllib.loads(text)
 
 
-def load_config(preset: str, seed: int = 0, houses: int | None = None) -> DatasetConfig:
-    """The config of ``preset``, with ``seed`` and optionally another house count.
+def load_config(
+    preset: str, seed: int = 0, houses: int | None = None, target_margin: float | None = None
+) -> DatasetConfig:
+    """The config of ``preset``, with ``seed`` and optionally another house count or margin.
 
     With ``houses``, the splits keep the preset's proportions (each split at least one house).
 
@@ -75,6 +83,10 @@ def load_config(preset: str, seed: int = 0, houses: int | None = None) -> Datase
         val = max(1, round(houses * cfg.splits[1] / total))
         test = max(1, round(houses * cfg.splits[2] / total))
         cfg = replace(cfg, houses=houses, splits=(houses - val - test, val, test))
+    if target_margin is not None:
+        if not 0.0 < target_margin <= 5.0:
+            raise ValueError(f"--target-margin must be in (0, 5] metres, got {target_margin}")
+        cfg = replace(cfg, target_margin=float(target_margin))
     if sum(cfg.splits) != cfg.houses:
         raise ValueError(f"preset {preset}: splits {cfg.splits} do not add up to {cfg.houses}")
     return cfg

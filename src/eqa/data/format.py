@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from collections import Counter
 from collections.abc import Mapping
@@ -25,10 +26,12 @@ from eqa.house.generate import GENERATOR_VERSION, house_filename
 from eqa.house.model import House
 from eqa.questions.engine import Question
 from eqa.questions.vocab import answer_vocab, question_tokens, question_vocab
+from eqa.sim.agent import N_HEADINGS
 
 FORMAT_NAME = "eqa-dataset"
 FORMAT_VERSION = 1
 SPLITS = ("train", "val", "test")
+LEGACY_TARGET_MARGIN = 1.0  # the target margin of builds before version 3 of the build
 
 
 Pose = list[float]  # [x, y, heading index]: yaw = 9 degrees x heading, from +x
@@ -197,41 +200,15 @@ def load_dataset(folder: str | os.PathLike, check_houses: bool = True) -> Datase
         d = json.loads(raw)
     except FileNotFoundError:
         raise DatasetFormatError(f"{path}: no dataset here; {fix}") from None
+    except IsADirectoryError:
+        raise DatasetFormatError(f"{path}: is a folder, not a dataset.json; {fix}") from None
+    except UnicodeDecodeError as e:
+        raise DatasetFormatError(f"{path}: not UTF-8 text ({e.reason}); {fix}") from None
     except json.JSONDecodeError as e:
         raise DatasetFormatError(
             f"{path}: corrupt JSON ({e.msg} at line {e.lineno}); {fix}"
         ) from None
-    if not isinstance(d, dict) or d.get("format") != FORMAT_NAME:
-        raise DatasetFormatError(f"{path}: not an {FORMAT_NAME} file; {fix}")
-    if d.get("version") != FORMAT_VERSION:
-        raise DatasetFormatError(
-            f"{path}: version {d.get('version')!r}, this eqa reads version {FORMAT_VERSION}; {fix}"
-        )
-    for key in ("config", "splits", "vocab", "questions", "house_sha256"):
-        if key not in d:
-            raise DatasetFormatError(f"{path}: field '{key}' is missing; {fix}")
-    for split in SPLITS:
-        if split not in d["splits"]:
-            raise DatasetFormatError(f"{path}: split '{split}' is missing; {fix}")
-    seen: set[str] = set()
-    for split in SPLITS:
-        overlap = seen & set(d["splits"][split])
-        if overlap:
-            raise DatasetFormatError(f"{path}: house {sorted(overlap)[0]} is in two splits; {fix}")
-        seen |= set(d["splits"][split])
-    answers = d["vocab"]["answers"]
-    for hid, qs in d["questions"].items():
-        for q in qs:
-            for key in ("id", "question", "answer", "type", "program", "target", "expert"):
-                if key not in q:
-                    raise DatasetFormatError(f"{path}: question {q.get('id', hid)} lacks '{key}'")
-            if q["answer"] not in answers:
-                raise DatasetFormatError(
-                    f"{path}: answer {q['answer']!r} of {q['id']} not in vocab"
-                )
-            ex = q["expert"]
-            if len(ex["poses"]) != len(ex["actions"]) + 1:
-                raise DatasetFormatError(f"{path}: {q['id']}: poses and actions do not match")
+    validate_dataset(d, str(path))
     d["fingerprint"] = hashlib.sha256(raw).hexdigest()[:16]
     if check_houses:
         seed = d["config"]["seed"]
@@ -245,6 +222,152 @@ def load_dataset(folder: str | os.PathLike, check_houses: bool = True) -> Datase
                     f"(seed {seed}); {fix}"
                 )
     return cast(DatasetRecord, d)
+
+
+def target_margin(dataset: DatasetRecord) -> float:
+    """The dataset's target margin (m); datasets built before it was a config value used 1 m."""
+    return float(dataset["config"].get("target_margin", LEGACY_TARGET_MARGIN))
+
+
+class _Check:
+    """Raises DatasetFormatError naming the file, the field and the fix."""
+
+    fix = "rebuild it with `eqa dataset build`"
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, where: str, problem: str) -> DatasetFormatError:
+        return DatasetFormatError(f"{self.source}: {where} {problem}; {self.fix}")
+
+    def dict_(self, v: Any, where: str) -> dict:
+        if not isinstance(v, dict):
+            raise self.fail(where, f"must be an object, got {type(v).__name__}")
+        return v
+
+    def list_(self, v: Any, where: str) -> list:
+        if not isinstance(v, list):
+            raise self.fail(where, f"must be a list, got {type(v).__name__}")
+        return v
+
+    def int_(self, v: Any, where: str, lo: int, hi: int) -> int:
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise self.fail(where, f"must be an integer in {lo}..{hi}, got {v!r}")
+        return v
+
+    def num(self, v: Any, where: str) -> float:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise self.fail(where, f"must be a finite number, got {v!r}")
+        return float(v)
+
+    def str_(self, v: Any, where: str) -> str:
+        if not isinstance(v, str):
+            raise self.fail(where, f"must be a string, got {type(v).__name__}")
+        return v
+
+    def pose(self, v: Any, where: str) -> None:
+        if not isinstance(v, list) or len(v) != 3:
+            raise self.fail(where, "must be a pose [x, y, heading]")
+        self.num(v[0], f"{where}[0]")
+        self.num(v[1], f"{where}[1]")
+        self.int_(v[2], f"{where}[2]", 0, N_HEADINGS - 1)
+
+
+def validate_dataset(d: Any, source: str = "<dataset>") -> None:
+    """Check a parsed ``dataset.json``: layout, types and values of every question.
+
+    Raises:
+        DatasetFormatError: naming the file, the field (``questions.HOUSE[i].expert.actions[j]``)
+            and the fix.
+    """
+    c = _Check(source)
+    if not isinstance(d, dict) or d.get("format") != FORMAT_NAME:
+        raise DatasetFormatError(f"{source}: not an {FORMAT_NAME} file; {c.fix}")
+    if d.get("version") != FORMAT_VERSION:
+        raise DatasetFormatError(
+            f"{source}: version {d.get('version')!r}, this eqa reads version {FORMAT_VERSION}; "
+            f"{c.fix}"
+        )
+    for key in ("config", "splits", "vocab", "questions", "house_sha256"):
+        if key not in d:
+            raise c.fail(f"field '{key}'", "is missing")
+    config = c.dict_(d["config"], "config")
+    c.int_(config.get("seed"), "config.seed", 0, 2**63)
+    if "target_margin" in config:
+        margin = c.num(config["target_margin"], "config.target_margin")
+        if margin <= 0:
+            raise c.fail("config.target_margin", f"must be positive, got {margin}")
+    splits = c.dict_(d["splits"], "splits")
+    digests = c.dict_(d["house_sha256"], "house_sha256")
+    seen: set[str] = set()
+    for split in SPLITS:
+        if split not in splits:
+            raise c.fail(f"split '{split}'", "is missing")
+        houses = c.list_(splits[split], f"splits.{split}")
+        for i, h in enumerate(houses):
+            c.str_(h, f"splits.{split}[{i}]")
+            if h in seen:
+                raise c.fail(f"house {h}", "is in two splits")
+            if h not in digests:
+                raise c.fail(f"house {h}", "has no entry in house_sha256 (it would go unchecked)")
+            seen.add(h)
+    vocab = c.dict_(d["vocab"], "vocab")
+    for name in ("questions", "answers"):
+        table = c.dict_(vocab.get(name), f"vocab.{name}")
+        for word, idx in table.items():
+            c.int_(idx, f"vocab.{name}[{word!r}]", 0, len(table) - 1)
+    answers = vocab["answers"]
+    questions = c.dict_(d["questions"], "questions")
+    for hid, qs in questions.items():
+        if hid not in seen:
+            raise c.fail(f"questions.{hid}", "is about a house in no split")
+        for i, q in enumerate(c.list_(qs, f"questions.{hid}")):
+            _check_question(c, q, f"questions.{hid}[{i}]", hid, answers)
+
+
+def _check_question(c: _Check, q: Any, where: str, hid: str, answers: dict) -> None:
+    q = c.dict_(q, where)
+    for key in ("id", "question", "answer", "type", "program", "target", "expert"):
+        if key not in q:
+            raise c.fail(f"{where} ({q.get('id', '?')})", f"lacks '{key}'")
+    qid = c.str_(q["id"], f"{where}.id")
+    c.str_(q["question"], f"{where}.question")
+    c.str_(q["type"], f"{where}.type")
+    if q.get("house", hid) != hid:
+        raise c.fail(f"{where}.house", f"is {q.get('house')!r} but the question is under {hid}")
+    if q["answer"] not in answers:
+        raise c.fail(f"{where}.answer", f"{q['answer']!r} of {qid} is not in the vocabulary")
+    t = c.dict_(q["target"], f"{where}.target")
+    if t.get("object") is not None:
+        c.int_(t["object"], f"{where}.target.object", 0, 10**6)
+    c.int_(t.get("room"), f"{where}.target.room", 0, 10**6)
+    e = c.dict_(q["expert"], f"{where}.expert")
+    for key in ("actions", "poses"):
+        if key not in e:
+            raise c.fail(f"{where}.expert ({qid})", f"lacks '{key}'")
+    actions = c.list_(e["actions"], f"{where}.expert.actions")
+    if not all(type(a) is int and 0 <= a <= 3 for a in actions):  # fast path, then the culprit
+        for k, a in enumerate(actions):
+            c.int_(a, f"{where}.expert.actions[{k}]", 0, 3)
+    poses = c.list_(e["poses"], f"{where}.expert.poses")
+    if len(poses) != len(actions) + 1:
+        raise c.fail(f"{where}.expert ({qid})", "has poses and actions that do not match")
+    num = (int, float)
+    if not all(
+        type(p) is list
+        and len(p) == 3
+        and type(p[0]) in num
+        and type(p[1]) in num
+        and type(p[2]) is int
+        and 0 <= p[2] < N_HEADINGS
+        and math.isfinite(p[0])
+        and math.isfinite(p[1])
+        for p in poses
+    ):
+        for k, p in enumerate(poses):
+            c.pose(p, f"{where}.expert.poses[{k}]")
+    for name, idx in c.dict_(e.get("spawns", {}), f"{where}.expert.spawns").items():
+        c.int_(idx, f"{where}.expert.spawns.{name}", 0, len(actions))
 
 
 def house_path(folder: str | os.PathLike, dataset: DatasetRecord, house_id: str) -> Path:

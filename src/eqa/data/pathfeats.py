@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from eqa.data.format import house_path, load_dataset
-from eqa.fileio import atomic_write_text
+from eqa.fileio import atomic_write_text, folder_lock
 from eqa.house.mesh import house_mesh
 from eqa.house.model import load_house
 from eqa.models.checkpoint import load_checkpoint, load_encoder, state_fingerprint
@@ -91,34 +91,34 @@ def build_path_features(
         ids += [q["id"] for q in qs]
         jobs.append((hid, rows, [window_poses(q["expert"]["poses"], window) for q in qs]))
     out = data_dir / "cache" / f"paths_{encoder_key}_{window}"
-    out.mkdir(parents=True, exist_ok=True)
-    key = {"dataset": dataset["fingerprint"], "encoder": encoder_key, "size": size,
-           "window": window, "splits": list(splits), "n": len(ids)}  # fmt: skip
-    try:
-        meta = json.loads((out / "meta.json").read_text())
-        if meta.get("key") != key:
-            raise ValueError
-    except (OSError, ValueError):
-        meta = {"key": key, "done": []}
-        np.lib.format.open_memmap(
-            out / "features.npy", mode="w+", dtype=np.float16,
-            shape=(len(ids), window, Encoder.feature_dim(size)),
-        )  # fmt: skip
-        atomic_write_text(out / "meta.json", json.dumps(meta))
-    done = set(meta["done"])
-    todo = [j for j in jobs if j[0] not in done]
-    if progress:
-        progress(sum(len(j[1]) for j in jobs if j[0] in done))
-    worker = {"data_dir": data_dir, "cnn_ckpt": cnn_ckpt, "out": out}
-    n_workers = workers or default_workers()
-    for hid, n in imap(
-        PathFeatureWorker.encode_house, todo, n_workers, PathFeatureWorker, **worker
-    ):
-        meta["done"].append(hid)
-        atomic_write_text(out / "meta.json", json.dumps({**meta, "ids": ids}))
+    with folder_lock(out, "path-feature cache"):
+        key = {"dataset": dataset["fingerprint"], "encoder": encoder_key, "size": size,
+               "window": window, "splits": list(splits), "n": len(ids)}  # fmt: skip
+        try:
+            meta = json.loads((out / "meta.json").read_text())
+            if meta.get("key") != key:
+                raise ValueError
+        except (OSError, ValueError):
+            meta = {"key": key, "done": []}
+            np.lib.format.open_memmap(
+                out / "features.npy", mode="w+", dtype=np.float16,
+                shape=(len(ids), window, Encoder.feature_dim(size)),
+            )  # fmt: skip
+            atomic_write_text(out / "meta.json", json.dumps(meta))
+        done = set(meta["done"])
+        todo = [j for j in jobs if j[0] not in done]
         if progress:
-            progress(n)
-    return np.load(out / "features.npy", mmap_mode="r"), ids
+            progress(sum(len(j[1]) for j in jobs if j[0] in done))
+        worker = {"data_dir": data_dir, "cnn_ckpt": cnn_ckpt, "out": out}
+        n_workers = workers or default_workers()
+        for hid, n in imap(
+            PathFeatureWorker.encode_house, todo, n_workers, PathFeatureWorker, **worker
+        ):
+            meta["done"].append(hid)
+            atomic_write_text(out / "meta.json", json.dumps({**meta, "ids": ids}))
+            if progress:
+                progress(n)
+        return np.load(out / "features.npy", mmap_mode="r"), ids
 
 
 def path_features(data_dir, cnn_ckpt, progress=None):

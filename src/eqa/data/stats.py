@@ -5,7 +5,8 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any
 
-from eqa.data.format import SPLITS, DatasetRecord, QuestionRecord
+from eqa.data.format import SPLITS, DatasetRecord, QuestionRecord, target_margin
+from eqa.questions.engine import normalised_entropy
 
 
 def split_questions(dataset: DatasetRecord, split: str) -> list[QuestionRecord]:
@@ -76,5 +77,11 @@ def dataset_stats(dataset: DatasetRecord) -> dict[str, Any]:
         "max": max(lengths, default=0),
     }
     out["filters"] = dataset.get("filters", {})
+    out["target_margin_m"] = target_margin(dataset)
+    by_text: dict[str, Counter] = {}
+    for q in all_q:
+        by_text.setdefault(q["question"], Counter())[q["answer"]] += 1
+    entropies = [normalised_entropy(c) for c in by_text.values()]
+    out["kept_min_entropy"] = round(min(entropies), 4) if entropies else None
     out["config"] = dataset["config"]
     return out

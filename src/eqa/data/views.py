@@ -26,7 +26,11 @@ def pick_examples(dataset: DatasetRecord, n: int, split: str, ids: list[str]) ->
         by_id = {q["id"]: q for qs_ in dataset["questions"].values() for q in qs_}
         missing = [i for i in ids if i not in by_id]
         if missing:
-            raise KeyError(f"no question {missing[0]!r} in this dataset")
+            example = next(iter(by_id), "s0_00000/000")
+            raise ValueError(
+                f"no question {missing[0]!r} in this dataset (ids look like {example!r}; "
+                "`eqa dataset stats` lists the splits)"
+            )
         return [by_id[i] for i in ids]
     chosen, types = [], set()
     for q in qs:

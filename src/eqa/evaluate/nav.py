@@ -4,10 +4,16 @@ Every test question's agent is spawned 10, 30 and 50 actions before the end of i
 and run by each navigator for at most 100 actions (:mod:`eqa.evaluate.episodes`); the frozen VQA
 model answers from its last 5 frames. Metrics per row and spawn (REFERENCE.md, "Metrics"):
 
-- ``d_T``, ``d_delta`` (= d_0 - d_T), ``d_min``: geodesic metres to the target region;
+- ``d_0``, ``d_T``, ``d_delta`` (= d_0 - d_T), ``d_min``: geodesic metres to the target region
+  (the dataset's target margin around the object, in its room);
+- ``d_goal_center``: at the end, geodesic metres to the object's centre (habitat's
+  DistanceToGoal; never 0);
 - ``r_T`` / ``r_e``: share of episodes ending in / ever entering the target's room;
 - ``stop``: share where the agent chose stop before the action limit;
 - ``mean_rank`` and ``accuracy`` of the true answer (ties do not count against it).
+
+A question whose expert path is shorter than k has no T-k episode: it is left out of that
+column and counted in ``spawns_skipped``.
 """
 
 from __future__ import annotations
@@ -20,10 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from eqa.data.format import load_dataset
+from eqa.data.format import load_dataset, target_margin
 from eqa.fileio import atomic_write_text
 from eqa.metrics import bootstrap_ci
-from eqa.models.checkpoint import SHIPPED
+from eqa.models.checkpoint import SHIPPED, load_answerer, load_encoder, load_navigator
+from eqa.models.cnn import Encoder
 from eqa.parallel import default_workers, imap
 from eqa.progress import silent
 from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker
@@ -39,7 +46,8 @@ LEARNED = {
 }
 BASELINES = ("Forward-only", "Random", "ShortestPath+VQA")
 ROWS = (*LEARNED, *BASELINES, "HumanNav")
-METRICS = ("d_T", "d_delta", "d_min", "r_T", "r_e", "stop", "mean_rank", "accuracy")
+METRICS = ("d_0", "d_T", "d_delta", "d_min", "d_goal_center", "r_T", "r_e", "stop",
+           "mean_rank", "accuracy")  # fmt: skip
 CI_METRICS = ("d_T", "d_delta", "mean_rank", "accuracy")
 HUMAN_DB = "demos.sqlite"
 
@@ -82,6 +90,7 @@ def episode_metrics(e: Episode) -> dict[str, float]:
         "d_T": float(d[-1]),
         "d_delta": float(d[0] - d[-1]),
         "d_min": float(np.nanmin(d)) if np.isfinite(d).any() else np.nan,
+        "d_goal_center": float(e.goal_distance) if np.isfinite(e.goal_distance) else np.nan,
         "r_T": float(e.rooms[-1] == e.target_room),
         "r_e": float(any(r == e.target_room for r in e.rooms)),
         "stop": float(e.stopped),
@@ -114,18 +123,80 @@ def aggregate(episodes: list[Episode], types: dict[str, str]) -> dict[str, Any]:
     return {"rows": rows, "by_type": by_type}
 
 
+class DemosFormatError(ValueError):
+    """``demos.sqlite`` is not a database of demonstrations, or one of its rows is bad."""
+
+
+def parse_demo_rows(rows: list, source: str) -> dict[tuple[str, str], list[int]]:
+    """Validated ``(question, spawn, actions JSON)`` rows as {(question, spawn): actions}.
+
+    Raises:
+        DemosFormatError: naming the file, the row and the problem.
+    """
+    out: dict[tuple[str, str], list[int]] = {}
+    for k, row in enumerate(rows, 1):
+
+        def bad(problem: str, k=k) -> DemosFormatError:
+            return DemosFormatError(f"{source}: demos row {k}: {problem}")
+
+        if not isinstance(row, tuple | list) or len(row) != 3:
+            raise bad("must have question, spawn and actions")
+        q, spawn, text = row
+        if not isinstance(q, str) or not q:
+            raise bad(f"question must be a question id, got {q!r}")
+        if spawn not in SPAWNS:
+            raise bad(f"spawn {spawn!r} is not one of {', '.join(SPAWNS)}")
+        if not isinstance(text, str):
+            raise bad(f"actions must be a JSON list, got {type(text).__name__}")
+        try:
+            actions = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise bad(f"actions are not JSON ({e.msg})") from None
+        if not isinstance(actions, list) or not all(
+            type(a) is int and 0 <= a <= 3 for a in actions
+        ):
+            raise bad("actions must be a list of integers 0..3 (forward, left, right, stop)")
+        if (q, spawn) in out:
+            raise bad(f"a second demonstration of {q} from {spawn}")
+        out[(q, spawn)] = actions
+    return out
+
+
 def human_replays(data_dir, questions: set[str]) -> dict[tuple, list[int]]:
     """Recorded human demonstrations (``DATA/demos.sqlite``) as {(question, spawn, row): actions}.
 
     The table ``demos(question TEXT, spawn TEXT, actions TEXT)`` holds one JSON action list per
     (question, spawn); the web tele-operation app writes it. Missing file: no demonstrations.
+
+    Raises:
+        DemosFormatError: for a file that is not such a database, or a bad row.
     """
     path = Path(data_dir) / HUMAN_DB
     if not path.exists():
         return {}
-    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
-        rows = db.execute("SELECT question, spawn, actions FROM demos").fetchall()
-    return {(q, s, "HumanNav"): json.loads(a) for q, s, a in rows if q in questions}
+    try:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            rows = db.execute("SELECT question, spawn, actions FROM demos").fetchall()
+        finally:
+            db.close()
+    except sqlite3.DatabaseError as e:
+        raise DemosFormatError(
+            f"{path}: not a database of demonstrations ({e}); it needs a table "
+            "demos(question TEXT, spawn TEXT, actions TEXT); move it away to evaluate without it"
+        ) from None
+    demos = parse_demo_rows(rows, str(path))
+    return {(q, s, "HumanNav"): a for (q, s), a in demos.items() if q in questions}
+
+
+def nav_kind(row: str) -> str:
+    """The navigator a learned row's checkpoint must hold: "pacman-rl" for PACMAN-RL+Q."""
+    return LEARNED[row][len("nav_") : -len(".pt")]
+
+
+def answerer_dim(ckpt_dir) -> int:
+    """Feature length of the run's encoder (what its answerer reads)."""
+    return Encoder.feature_dim(load_encoder(Path(ckpt_dir) / "cnn.pt")[1]["config"]["size"])
 
 
 def resolve_checkpoints(ckpt_dir) -> dict[str, Path]:
@@ -165,6 +236,12 @@ def eval_nav(
             f"({', '.join(LEARNED[r] for r in missing)}); train them with `eqa train nav` / "
             "`eqa train rl`, or leave those rows out"
         )
+    # Every checkpoint says what it is: a file renamed to another row's name is refused here,
+    # before any worker starts (nav_lstm.pt copied to nav_pacman.pt is not PACMAN+Q).
+    kinds = {r: nav_kind(r) for r in navs if r in wanted}
+    for r in kinds:
+        load_navigator(navs[r], dataset, kinds[r])
+    load_answerer(ckpt_dir / "vqa.pt", dataset, answerer_dim(ckpt_dir), kind="vqa")
     qids = [
         q["id"] for h in sorted(dataset["splits"][split]) for q in dataset["questions"].get(h, [])
     ]
@@ -193,12 +270,14 @@ def eval_nav(
                 jobs.append(HouseJob(hid, questions, spawns, ["HumanNav"], replays=hr))
     episodes: list[Episode] = []
     counters = {"rendered": 0, "steps": 0}
+    skipped = dict.fromkeys(SPAWNS, 0)
     t0 = time.perf_counter()
     worker = {
         "data_dir": str(data_dir),
         "cnn_ckpt": str(ckpt_dir / "cnn.pt"),
         "vqa_ckpt": str(ckpt_dir / "vqa.pt"),
         "navigators": {r: str(p) for r, p in navs.items() if r in run_rows},
+        "kinds": kinds,
     }
     n_workers = workers or default_workers()
     with (progress or silent)("navigation episodes", len(qids)) as adv:
@@ -209,10 +288,20 @@ def eval_nav(
             episodes += eps
             for k in counters:
                 counters[k] += c[k]
+            for sp, n in c["skipped"].items():
+                skipped[sp] += n
             adv(len({e.question for e in eps}))
     seconds = time.perf_counter() - t0
     out = aggregate(episodes, types)
+    for cells in out["rows"].values():
+        for sp, cell in cells.items():
+            cell["spawns_skipped"] = skipped.get(sp, 0)
+    for sp, n in skipped.items():
+        if n:
+            notes.append(f"T-{sp[1:]}: {n} of {len(qids)} questions left out (path shorter)")
     out.update(
+        spawns_skipped=skipped,
+        target_margin_m=target_margin(dataset),
         questions=len(qids),
         split=split,
         checkpoints=str(ckpt_dir),
@@ -239,9 +328,9 @@ def format_cell(v, pct: bool) -> str:
 
 def markdown_table(result: dict[str, Any], with_paper: bool = True) -> str:
     """The paper's layout: one line per row, each metric at T-10 / T-30 / T-50."""
-    cols = ("d_T", "d_delta", "d_min", "r_T", "r_e", "stop", "mean_rank", "accuracy")
-    names = {"d_T": "d_T", "d_delta": "d_Δ", "d_min": "d_min", "r_T": "%r_T", "r_e": "%r_e",
-             "stop": "%stop", "mean_rank": "MR", "accuracy": "acc"}  # fmt: skip
+    cols = ("d_0", "d_T", "d_delta", "d_min", "r_T", "r_e", "stop", "mean_rank", "accuracy")
+    names = {"d_0": "d_0", "d_T": "d_T", "d_delta": "d_Δ", "d_min": "d_min", "r_T": "%r_T",
+             "r_e": "%r_e", "stop": "%stop", "mean_rank": "MR", "accuracy": "acc"}  # fmt: skip
     pct = {"r_T", "r_e", "stop", "accuracy"}
     head = "| row | " + " | ".join(f"{names[c]} T-10 / 30 / 50" for c in cols) + " |"
     lines = [head, "|---" * (len(cols) + 1) + "|"]

@@ -32,7 +32,7 @@ def eval_vqa(data_dir, run_dir=None, split: str = "test", progress=None) -> dict
     types = [table["types"][i] for i in sel]
     out: dict[str, Any] = {"split": split, "checkpoints": str(run_dir)}
     for name in ("vqa", "blind"):
-        model, ck = load_answerer(run_dir / f"{name}.pt", dataset, feats.shape[-1])
+        model, ck = load_answerer(run_dir / f"{name}.pt", dataset, feats.shape[-1], kind=name)
         if ck["dataset"] != dataset["fingerprint"]:
             out.setdefault("warnings", []).append(
                 f"{name}.pt was trained on dataset {ck['dataset']}, "

@@ -49,7 +49,9 @@ def house_experts(house: House, questions: list, cfg, renderer: Renderer) -> dic
                 np.random.SeedSequence([cfg.seed, house.index, *map(ord, key[0]), key[1]])
             )
             if key[0] == "object":
-                views[key] = object_viewpoint(renderer, grid, house, key[1], view_rng, key[2])
+                views[key] = object_viewpoint(
+                    renderer, grid, house, key[1], view_rng, key[2], cfg.target_margin
+                )
             else:
                 views[key] = room_viewpoint(renderer, grid, house, key[1], view_rng)
         view = views[key]

@@ -1,9 +1,10 @@
 """Target viewpoints: where the agent should end up to see what a question is about.
 
-Object questions: among free cells of the object's room within ``MARGIN`` of its footprint, the
-pose whose semantic render shows the largest share of the object ("best view", as in the EQA
-release); for a preposition question the view also favours the related object (the answer).
-Room questions: among free cells of the room, the pose that shows the most pixels of the room's
+Object questions: among the cells of the object's target region (free cells of its room within
+the dataset's target margin of its footprint, :func:`eqa.house.grid.object_region`), the pose
+whose semantic render shows the largest share of the object ("best view", as in the EQA
+release); for a preposition question the view also favours the related object (the answer). Room
+questions: among free cells of the room, the pose that shows the most pixels of the room's
 objects. Candidates are a deterministic sample of cells, headings those pointing near the object
 (or every fourth heading for rooms), rendered at a small size for speed.
 """
@@ -15,12 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eqa.house.grid import OccupancyGrid, object_region
+from eqa.house.grid import TARGET_MARGIN, OccupancyGrid, object_region
 from eqa.house.model import House
 from eqa.sim.agent import N_HEADINGS, Pose, heading_from_yaw
 from eqa.sim.render import Renderer
 
-MARGIN = 1.0  # object viewpoints lie within this distance of the object's footprint (m)
 N_CANDIDATES = 16
 HEADING_SPREAD = 3  # headings tried on each side of the one pointing at the object
 VIEW_SIZE = 64
@@ -47,6 +47,7 @@ def object_viewpoint(
     object_id: int,
     rng: np.random.Generator,
     also: int | None = None,
+    margin: float = TARGET_MARGIN,
 ) -> Viewpoint | None:
     """Best view of an object, or None when no candidate pose sees it.
 
@@ -54,7 +55,7 @@ def object_viewpoint(
     chosen to show the other one too: the score is the object's share plus twice the other's,
     so that a small thing on a large support is not left at the edge of the frame.
     """
-    cells = _sample(np.argwhere(object_region(grid, house, object_id, MARGIN)), rng)
+    cells = _sample(np.argwhere(object_region(grid, house, object_id, margin)), rng)
     o = house.objects[object_id]
     cx, cy = o.position[0], o.position[1]
     if also is not None:

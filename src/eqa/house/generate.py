@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from eqa.fileio import locked
 from eqa.house.catalog import CATEGORY, COLORS, ROOM_STYLE
 from eqa.house.floorplan import sample_floorplan
 from eqa.house.grid import OccupancyGrid
@@ -164,17 +165,23 @@ def house_filename(seed: int, index: int) -> str:
 def _write_one(args: tuple[int, int, str, bool]) -> str:
     seed, index, out, force = args
     path = Path(out) / house_filename(seed, index)
+    house = generate_house(seed, index)  # cheap (~14 ms): every existing file is checked
     if not force and path.exists():
         try:
-            h = load_house(path)
-            if h.generator_version == GENERATOR_VERSION and (h.seed, h.index) == (seed, index):
+            if path.read_bytes() == house.to_json().encode():
                 return "kept"
-        except HouseFormatError:
-            pass  # a corrupt or stale file is regenerated
-    save_house(generate_house(seed, index), path)
+            h = load_house(path)
+            edited = h.generator_version == GENERATOR_VERSION and (h.seed, h.index) == (seed, index)
+        except (HouseFormatError, OSError):
+            edited = False  # a corrupt or stale file is regenerated
+        if edited:
+            save_house(house, path)
+            return "regenerated"
+    save_house(house, path)
     return "written"
 
 
+@locked("out", "house generation")
 def write_houses(
     seed: int,
     n: int,
@@ -185,16 +192,17 @@ def write_houses(
 ) -> dict[str, int]:
     """Generate houses 0..n-1 of ``seed`` into ``out`` as JSON; resumable.
 
-    Files that already hold the right house (same seed, index and generator version) are kept
-    unless ``force``; each file is written atomically, so an interrupted run leaves no partial
-    file behind and a rerun continues where it stopped.
+    Files that already hold exactly the house the seed gives are kept unless ``force``; a file
+    of the same seed and index whose content differs (edited by hand) is ``regenerated`` from
+    the seed, so that a folder always holds the seed's houses. Each file is written atomically,
+    so an interrupted run leaves no partial file behind and a rerun continues where it stopped.
 
     Returns:
-        Counts of files ``written`` and ``kept``.
+        Counts of files ``written``, ``kept`` and ``regenerated``.
     """
     Path(out).mkdir(parents=True, exist_ok=True)
     jobs = [(seed, i, str(out), force) for i in range(n)]
-    counts = {"written": 0, "kept": 0}
+    counts = {"written": 0, "kept": 0, "regenerated": 0}
     if workers <= 1:
         results = map(_write_one, jobs)
         for r in results:

@@ -25,7 +25,8 @@ from eqa.house.walls import wall_pieces
 from eqa.params import AGENT, WORLD
 
 MARGIN = 0.3  # grid extends this far outside the house (m)
-TARGET_MARGIN = 1.0  # target region: free cells within this distance of the object's box (m)
+TARGET_MARGIN = 0.5  # target region: free cells within this distance of the object's box (m)
+GOAL_ENTRY_MARGIN = 1.0  # cells through which the distance to a goal's centre is measured (m)
 
 
 def _crossed(di: int, dj: int) -> tuple[tuple[int, int], ...]:
@@ -186,6 +187,28 @@ class OccupancyGrid:
             raise ValueError("target region holds no free cell: pick a region the agent can reach")
         dist = csgraph.dijkstra(self.graph, directed=False, indices=sources, min_only=True)
         return dist.reshape(self.shape)
+
+    def distance_to_point(self, x: float, y: float, entry: np.ndarray) -> np.ndarray:
+        """Geodesic distance (m) from every cell to the point (x, y), reached through ``entry``.
+
+        The distance of a cell is the minimum, over the free cells c of ``entry``, of its
+        geodesic distance to c plus the straight line from c to the point: the distance to an
+        object's centre (which lies inside the object, off the free space) as habitat's
+        DistanceToGoal measures it, never 0. ``entry`` should be cells that see the point.
+
+        Raises:
+            ValueError: when ``entry`` holds no free cell.
+        """
+        sources = np.flatnonzero(entry & self.free)
+        if sources.size == 0:
+            raise ValueError("entry region holds no free cell")
+        n = self.shape[0] * self.shape[1]
+        i, j = np.unravel_index(sources, self.shape)
+        w = np.hypot(self.xs[j] - x, self.ys[i] - y) + 1e-9  # a zero weight would be no edge
+        point = sparse.csr_matrix((w, (np.full(sources.size, n), sources)), shape=(n + 1, n + 1))
+        g = sparse.bmat([[self.graph, None], [None, sparse.csr_matrix((1, 1))]]).tocsr() + point
+        dist = csgraph.dijkstra(g, directed=False, indices=n)
+        return dist[:n].reshape(self.shape)
 
     def distance_from(self, x: float, y: float) -> np.ndarray:
         """Geodesic distance (m) from the free cell at (x, y) to every cell."""

@@ -16,6 +16,7 @@ temporary file, then a rename); ``load_house`` validates every field and raises
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -25,6 +26,11 @@ from eqa.fileio import atomic_write_text
 
 FORMAT_NAME = "eqa-house"
 FORMAT_VERSION = 1
+MAX_COORD = 500.0  # m: every number in a house file lies within +- this
+MAX_ROOMS = 254  # room ids + 1 are packed into 8 bits of the semantic render
+MAX_OBJECTS = 4096  # instance ids + 1 fit 15 bits; 4096 keeps a loaded house small
+MAX_FILE_BYTES = 16 << 20  # a generated house is ~20 KB
+OVERLAP_TOLERANCE = 1e-6  # m / m^2: shared walls and flush objects are not overlaps
 
 Rect = tuple[float, float, float, float]  # (x0, y0, x1, y1)
 
@@ -213,7 +219,29 @@ class _Reader:
     def num(self, v: Any, path: str) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.fail(path, f"must be a number, got {type(v).__name__}")
+        if not math.isfinite(v):
+            raise self.fail(path, f"must be a finite number, got {v}")
+        if abs(v) > MAX_COORD:
+            raise self.fail(path, f"must lie within +-{MAX_COORD:g} m, got {v}")
         return float(v) if isinstance(v, float) else v
+
+    def positive(self, v: Any, path: str) -> float:
+        v = self.num(v, path)
+        if v <= 0:
+            raise self.fail(path, f"must be positive, got {v}")
+        return v
+
+    def rgb(self, v: Any, path: str) -> tuple:
+        c = self.tup(v, 3, path, "int")
+        if not all(0 <= x <= 255 for x in c):
+            raise self.fail(path, f"must hold colour components in 0..255, got {list(c)}")
+        return c
+
+    def choice(self, v: Any, path: str, allowed, what: str) -> str:
+        v = self.str_(v, path)
+        if v not in allowed:
+            raise self.fail(path, f"is an unknown {what} {v!r} (see eqa.house.catalog)")
+        return v
 
     def int_(self, v: Any, path: str) -> int:
         if isinstance(v, bool) or not isinstance(v, int):
@@ -237,7 +265,15 @@ class _Reader:
 
 
 def house_from_dict(d: Any, source: str = "<dict>") -> House:
-    """Build a :class:`House` from its JSON dict, validating every field."""
+    """Build a :class:`House` from its JSON dict, validating every field's type and value.
+
+    Values: numbers finite and within +-MAX_COORD m, sizes positive, colours in 0..255, room
+    types, categories and colours from the catalogue, rooms that do not overlap, objects inside
+    their room, and at most MAX_ROOMS rooms and MAX_OBJECTS objects (the semantic id space and a
+    bound that keeps a house small in memory).
+    """
+    from eqa.house.catalog import CATEGORY, COLORS, ROOM_TYPES
+
     r = _Reader(source)
     fmt = r.get(d, "format", "")
     if fmt != FORMAT_NAME:
@@ -255,10 +291,10 @@ def house_from_dict(d: Any, source: str = "<dict>") -> House:
         rooms.append(
             Room(
                 id=r.int_(r.get(rd, "id", p), f"{p}.id"),
-                type=r.str_(r.get(rd, "type", p), f"{p}.type"),
+                type=r.choice(r.get(rd, "type", p), f"{p}.type", ROOM_TYPES, "room type"),
                 bbox=r.tup(r.get(rd, "bbox", p), 4, f"{p}.bbox"),
-                floor_rgb=r.tup(r.get(rd, "floor_rgb", p), 3, f"{p}.floor_rgb", "int"),
-                wall_rgb=r.tup(r.get(rd, "wall_rgb", p), 3, f"{p}.wall_rgb", "int"),
+                floor_rgb=r.rgb(r.get(rd, "floor_rgb", p), f"{p}.floor_rgb"),
+                wall_rgb=r.rgb(r.get(rd, "wall_rgb", p), f"{p}.wall_rgb"),
             )
         )
         if rooms[-1].id != i:
@@ -268,6 +304,12 @@ def house_from_dict(d: Any, source: str = "<dict>") -> House:
             raise r.fail(f"{p}.bbox", "must have x1 > x0 and y1 > y0")
     if not rooms:
         raise r.fail("rooms", "must hold at least one room")
+    if len(rooms) > MAX_ROOMS:
+        raise r.fail("rooms", f"holds {len(rooms)} rooms, at most {MAX_ROOMS} are allowed")
+    for a in rooms:
+        for b in rooms[: a.id]:
+            if _overlap(a.bbox, b.bbox) > OVERLAP_TOLERANCE:
+                raise r.fail(f"rooms[{a.id}].bbox", f"overlaps room {b.id}'s")
     doors = []
     for i, dd in enumerate(_list(r, d, "doors")):
         p = f"doors[{i}]"
@@ -283,12 +325,15 @@ def house_from_dict(d: Any, source: str = "<dict>") -> House:
                 rooms=pair,
                 axis=axis,
                 coord=r.num(r.get(dd, "coord", p), f"{p}.coord"),
-                span=r.tup(r.get(dd, "span", p), 2, f"{p}.span"),
+                span=_span(r, r.get(dd, "span", p), f"{p}.span"),
                 opening=bool(dd.get("opening", False)),
             )
         )
     objects = []
-    for i, od in enumerate(_list(r, d, "objects")):
+    object_dicts = _list(r, d, "objects")
+    if len(object_dicts) > MAX_OBJECTS:
+        raise r.fail("objects", f"holds {len(object_dicts)} objects, at most {MAX_OBJECTS} fit")
+    for i, od in enumerate(object_dicts):
         p = f"objects[{i}]"
         room = r.int_(r.get(od, "room", p), f"{p}.room")
         if not 0 <= room < len(rooms):
@@ -299,12 +344,17 @@ def house_from_dict(d: Any, source: str = "<dict>") -> House:
         objects.append(
             HouseObject(
                 id=r.int_(r.get(od, "id", p), f"{p}.id"),
-                category=r.str_(r.get(od, "category", p), f"{p}.category"),
+                category=r.choice(
+                    r.get(od, "category", p), f"{p}.category", CATEGORY, "object category"
+                ),
                 room=room,
-                color=r.str_(r.get(od, "color", p), f"{p}.color"),
-                rgb=r.tup(r.get(od, "rgb", p), 3, f"{p}.rgb", "int"),
+                color=r.choice(r.get(od, "color", p), f"{p}.color", COLORS, "colour"),
+                rgb=r.rgb(r.get(od, "rgb", p), f"{p}.rgb"),
                 position=r.tup(r.get(od, "position", p), 3, f"{p}.position"),
-                size=r.tup(r.get(od, "size", p), 3, f"{p}.size"),
+                size=tuple(
+                    r.positive(v, f"{p}.size[{k}]")
+                    for k, v in enumerate(r.tup(r.get(od, "size", p), 3, f"{p}.size"))
+                ),
                 yaw_deg=r.int_(r.get(od, "yaw_deg", p), f"{p}.yaw_deg"),
                 placement=r.str_(r.get(od, "placement", p), f"{p}.placement"),
                 support=r.opt(od, "support", p, r.int_),
@@ -315,6 +365,11 @@ def house_from_dict(d: Any, source: str = "<dict>") -> House:
             raise r.fail(f"{p}.id", f"must equal its position {i}")
         if objects[-1].yaw_deg % 90 != 0:
             raise r.fail(f"{p}.yaw_deg", "must be a multiple of 90")
+        fx0, fy0, fx1, fy1 = objects[-1].footprint
+        rx0, ry0, rx1, ry1 = rooms[room].bbox
+        t = OVERLAP_TOLERANCE
+        if fx0 < rx0 - t or fy0 < ry0 - t or fx1 > rx1 + t or fy1 > ry1 + t:
+            raise r.fail(f"{p}.position", f"puts the object outside its room {room}")
     for o in objects:
         if (o.support is None) != (o.relation is None):
             raise r.fail(f"objects[{o.id}].support", "and 'relation' must be both set or both null")
@@ -325,12 +380,26 @@ def house_from_dict(d: Any, source: str = "<dict>") -> House:
         seed=r.int_(r.get(gen, "seed", "generator"), "generator.seed"),
         index=r.int_(r.get(gen, "index", "generator"), "generator.index"),
         generator_version=r.int_(r.get(gen, "version", "generator"), "generator.version"),
-        wall_height=r.num(r.get(d, "wall_height", ""), "wall_height"),
-        wall_thickness=r.num(r.get(d, "wall_thickness", ""), "wall_thickness"),
+        wall_height=r.positive(r.get(d, "wall_height", ""), "wall_height"),
+        wall_thickness=r.positive(r.get(d, "wall_thickness", ""), "wall_thickness"),
         rooms=tuple(rooms),
         doors=tuple(doors),
         objects=tuple(objects),
     )
+
+
+def _overlap(a: Rect, b: Rect) -> float:
+    """Area (m^2) of the intersection of two boxes."""
+    w = min(a[2], b[2]) - max(a[0], b[0])
+    h = min(a[3], b[3]) - max(a[1], b[1])
+    return max(w, 0.0) * max(h, 0.0)
+
+
+def _span(r: _Reader, v: Any, path: str) -> tuple:
+    s = r.tup(v, 2, path)
+    if not s[1] > s[0]:
+        raise r.fail(path, f"must have end > start, got {list(s)}")
+    return s
 
 
 def _list(r: _Reader, d: Any, key: str) -> list:
@@ -343,11 +412,21 @@ def _list(r: _Reader, d: Any, key: str) -> list:
 def load_house(path: str | os.PathLike) -> House:
     """Read and validate a house JSON file."""
     path = Path(path)
+    fix = "Generate houses with `eqa houses generate --out DIR`."
     try:
-        text = path.read_text()
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise HouseFormatError(
+                f"{path}: {path.stat().st_size} bytes, more than a house file may hold "
+                f"({MAX_FILE_BYTES}). {fix}"
+            )
+        text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
+        raise HouseFormatError(f"{path}: no such file. {fix}") from None
+    except IsADirectoryError:
+        raise HouseFormatError(f"{path}: is a folder, not a house JSON file. {fix}") from None
+    except UnicodeDecodeError as e:
         raise HouseFormatError(
-            f"{path}: no such file. Generate houses with `eqa houses generate --out DIR`."
+            f"{path}: not UTF-8 text ({e.reason} at byte {e.start}). {fix}"
         ) from None
     try:
         d = json.loads(text)

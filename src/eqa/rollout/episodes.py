@@ -1,14 +1,16 @@
 """Running navigation episodes with live rendering, many at once, house by house.
 
 An episode is (question, spawn, row). The agent starts ``k`` actions before the end of the
-question's expert path (T-k), first warms up on the (at most) 5 expert steps before the spawn
-(teacher-forced), then acts for at most ``max_actions`` actions or until it stops. Every step
-renders the frame each agent that looks sees, encodes all of them in one batch with the frozen
-CNN (features are cached per house by pose: navigators often see the same views), and moves the
-agents with the simulator's own motion model and collisions. At the end the VQA model answers
-from the last 5 frames (expert frames before the spawn fill in when the agent saw fewer).
+question's expert path (T-k, the spawn index the dataset stores; a question whose path is
+shorter than k has no T-k episode and is counted as skipped), first warms up on the (at most) 5
+expert steps before the spawn (teacher-forced), then acts for at most ``max_actions`` actions or
+until it stops. Every step renders the frame each agent that looks sees, encodes all of them in
+one batch with the frozen CNN (features are cached per house by pose: navigators often see the
+same views), and moves the agents with the simulator's own motion model and collisions. At the
+end the VQA model answers from the last 5 frames (expert frames before the spawn fill in when
+the agent saw fewer).
 
-:meth:`RolloutWorker.run_house` runs one :class:`HouseJob` in four phases: plan the episodes,
+:meth:`RolloutWorker.run_house` runs one :class:`HouseJob` in five phases: plan the episodes,
 start one agent per row, warm up, act in lockstep, answer. Work is split by house over worker
 processes (:mod:`eqa.parallel`); each :class:`RolloutWorker` holds a renderer, the encoder, the
 answerer and the navigators.
@@ -25,8 +27,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from eqa.data.format import QuestionRecord, house_path, load_dataset
-from eqa.house.grid import OccupancyGrid, target_region
+from eqa.data.format import QuestionRecord, house_path, load_dataset, target_margin
+from eqa.house.grid import GOAL_ENTRY_MARGIN, OccupancyGrid, target_region
 from eqa.house.mesh import Mesh, house_mesh
 from eqa.house.model import House, load_house
 from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator
@@ -70,6 +72,7 @@ class Episode:
     distances: list  # geodesic distance (m) to the target region at every pose
     rooms: list  # room id at every pose
     target_room: int
+    goal_distance: float = float("nan")  # at the end: geodesic metres to the goal's centre
     scores: np.ndarray | None = None  # answer scores
     answer: int = -1
     record: dict[str, Any] = field(default_factory=dict)  # RL: features and decisions
@@ -113,10 +116,37 @@ def distance_at(field: np.ndarray, grid: OccupancyGrid, x: float, y: float) -> f
     return float("inf")
 
 
-def question_region(grid: OccupancyGrid, house: House, q: QuestionRecord) -> np.ndarray:
+def question_region(
+    grid: OccupancyGrid, house: House, q: QuestionRecord, margin: float
+) -> np.ndarray:
     """A dataset question's target region (:func:`eqa.house.grid.target_region`)."""
     t = q["target"]
-    return target_region(grid, house, t.get("object"), t["room"])
+    return target_region(grid, house, t.get("object"), t["room"], margin)
+
+
+def spawn_index(q: QuestionRecord, spawn) -> int | None:
+    """Index into the expert poses of spawn ``spawn`` ("T30" or 30), None when the path is shorter.
+
+    The dataset's stored spawns (T-10 / T-30 / T-50) are used as they are; other T-k (the RL
+    curriculum's T-20, T-40) are k actions before the end when the path has them.
+    """
+    name = spawn if isinstance(spawn, str) else f"T{spawn}"
+    stored = q["expert"].get("spawns", {})
+    if name in stored:
+        return int(stored[name])
+    start = len(q["expert"]["actions"]) - int(name.lstrip("T"))
+    return start if start >= 0 else None
+
+
+def goal_center(house: House, q: QuestionRecord) -> tuple[float, float]:
+    """The centre of the question's object (its room's for a room question)."""
+    t = q["target"]
+    obj = t.get("object")
+    if obj is not None:
+        o = house.objects[obj]
+        return float(o.position[0]), float(o.position[1])
+    x0, y0, x1, y1 = house.rooms[t["room"]].bbox
+    return 0.5 * (x0 + x1), 0.5 * (y0 + y1)
 
 
 def hash_id(qid: str, spawn) -> int:
@@ -155,16 +185,26 @@ class FeatureCache:
 class RolloutWorker:
     """Everything one process needs to run episodes: dataset, renderer, encoder, models."""
 
-    def __init__(self, data_dir, cnn_ckpt, vqa_ckpt, navigators: dict[str, str]):
-        """Load the dataset, the encoder, the answerer, a renderer and ``navigators`` (by row)."""
+    def __init__(
+        self, data_dir, cnn_ckpt, vqa_ckpt, navigators: dict[str, str], kinds: dict | None = None
+    ):
+        """Load the dataset, the encoder, the answerer, a renderer and ``navigators`` (by row).
+
+        ``kinds``: per row, the navigator its checkpoint must hold ("pacman-rl", ...).
+        """
         self.data_dir = Path(data_dir)
         self.dataset = load_dataset(data_dir, check_houses=False)
         enc, ck = load_encoder(cnn_ckpt)
         self.size = ck["config"]["size"]
         self.encoder = inference_encoder(enc)
-        self.vqa, _ = load_answerer(vqa_ckpt, self.dataset, Encoder.feature_dim(self.size))
+        dim = Encoder.feature_dim(self.size)
+        self.vqa, _ = load_answerer(vqa_ckpt, self.dataset, dim, kind="vqa")
         self.renderer = Renderer(self.size)
-        self.models = {row: load_navigator(p, self.dataset)[0] for row, p in navigators.items()}
+        kinds = kinds or {}
+        self.models = {
+            row: load_navigator(p, self.dataset, kinds.get(row))[0] for row, p in navigators.items()
+        }
+        self.margin = target_margin(self.dataset)
         self.houses: dict[str, tuple[House, OccupancyGrid, Collider, Mesh]] = {}
 
     def house(self, hid: str) -> tuple[House, OccupancyGrid, Collider, Mesh]:
@@ -187,25 +227,29 @@ class RolloutWorker:
         house, grid, collider, mesh = self.house(job.house)
         self.renderer.load(mesh)
         feats = FeatureCache(self.renderer, self.encoder)
-        runs = self._plan(job)
+        runs, skipped = self._plan(job)
         agents = self._start_agents(job, runs)
         by_row = {row: [e for e in runs if e.row == row] for row in job.rows}
         self._warm_up(agents, by_row, feats, job.record)
         self._act(agents, runs, feats, collider, job)
         episodes = self._answer(runs, agents, feats, house, grid, job.record)
-        return episodes, {"rendered": feats.rendered, "steps": sum(len(e.actions) for e in runs)}
+        steps = sum(len(e.actions) for e in runs)
+        return episodes, {"rendered": feats.rendered, "steps": steps, "skipped": skipped}
 
     # -- phases ----------------------------------------------------------------------------------
 
-    def _plan(self, job: HouseJob) -> list[_Running]:
-        """The episodes, in (question, spawn, row) order, with their spawn and warm-up."""
+    def _plan(self, job: HouseJob) -> tuple[list[_Running], dict[str, int]]:
+        """The episodes, in (question, spawn, row) order, and the questions skipped per spawn."""
         by_id = {q["id"]: q for q in self.dataset["questions"][job.house]}
         runs = []
+        skipped = {str(sp): 0 for sp in job.spawns}
         for qid in job.questions:
             q = by_id[qid]
-            n = len(q["expert"]["actions"])
             for sp in job.spawns:
-                start = max(0, n - int(str(sp).lstrip("T")))
+                start = spawn_index(q, sp)
+                if start is None:
+                    skipped[str(sp)] += 1
+                    continue
                 x, y, h = q["expert"]["poses"][start]
                 for row in job.rows:
                     e = _Running(q=q, spawn=sp, row=row, start=start, pose=Pose(x, y, int(h)))
@@ -214,7 +258,7 @@ class RolloutWorker:
                     k = start - e.warmup - 1  # the action before the first one the agent sees
                     e.first_prev = q["expert"]["actions"][k] if k >= 0 else START
                     runs.append(e)
-        return runs
+        return runs, skipped
 
     def _start_agents(self, job: HouseJob, runs: list[_Running]) -> dict[str, Agent]:
         """One agent per row, started on that row's episodes."""
@@ -302,12 +346,15 @@ class RolloutWorker:
         tokens = torch.from_numpy(question_tokens([e.q["question"] for e in runs], qv))
         with torch.no_grad():
             scores = self.vqa(tokens, f)[0].numpy()
-        fields = {}
+        fields, centres = {}, {}
         out = []
         for e, sc in zip(runs, scores, strict=True):
             q = e.q
             if q["id"] not in fields:
-                fields[q["id"]] = grid.distance_to(question_region(grid, house, q))
+                fields[q["id"]] = grid.distance_to(question_region(grid, house, q, self.margin))
+                entry = question_region(grid, house, q, GOAL_ENTRY_MARGIN)
+                centres[q["id"]] = grid.distance_to_point(*goal_center(house, q), entry)
+            end = e.poses[-1]
             ep = Episode(
                 question=q["id"],
                 spawn=str(e.spawn),
@@ -318,6 +365,7 @@ class RolloutWorker:
                 distances=[distance_at(fields[q["id"]], grid, p[0], p[1]) for p in e.poses],
                 rooms=[grid.room_at(p[0], p[1]) for p in e.poses],
                 target_room=int(q["target"]["room"]),
+                goal_distance=distance_at(centres[q["id"]], grid, end[0], end[1]),
                 scores=sc,
                 answer=ds["vocab"]["answers"][q["answer"]],
             )

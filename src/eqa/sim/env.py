@@ -12,18 +12,16 @@ import numpy as np
 from gymnasium import spaces
 
 from eqa.house.generate import generate_house
-from eqa.house.grid import OccupancyGrid, target_region
+from eqa.house.grid import TARGET_MARGIN, OccupancyGrid, target_region
 from eqa.house.mesh import house_mesh
 from eqa.house.model import House, load_house
 from eqa.params import AGENT
-from eqa.questions.vocab import QUESTION_LENGTH
+from eqa.questions.vocab import QUESTION_LENGTH, question_vocab
 from eqa.sim.agent import (
     ACTION_NAMES,
     FORWARD,
     N_HEADINGS,
     STOP,
-    TURN_LEFT,
-    TURN_RIGHT,
     Collider,
     Pose,
     step_pose,
@@ -79,7 +77,8 @@ class EmbodiedQAEnv(gym.Env):
     ## Arguments
     ``houses``: house JSON paths or House objects (default: ``n_houses`` generated from
     ``house_seed``); ``size``: image side or (width, height); ``depth`` and ``semantic``:
-    include those sensors; ``max_actions``; ``render_mode``: None or "rgb_array".
+    include those sensors; ``max_actions``; ``render_mode``: None or "rgb_array"; ``target_margin``:
+    the target region's margin around the object (m), as in the datasets.
 
     ## Version History
     v0: first version.
@@ -97,6 +96,7 @@ class EmbodiedQAEnv(gym.Env):
         semantic: bool = True,
         max_actions: int = AGENT.max_actions,
         render_mode: str | None = None,
+        target_margin: float = TARGET_MARGIN,
     ):
         """See the class docstring's Arguments section."""
         if render_mode not in (None, "rgb_array"):
@@ -109,6 +109,7 @@ class EmbodiedQAEnv(gym.Env):
         self.width, self.height = (size, size) if isinstance(size, int) else size
         self.use_depth, self.use_semantic = depth, semantic
         self.max_actions = max_actions
+        self.target_margin = target_margin
         h, w = self.height, self.width
         obs = {"rgb": spaces.Box(0, 255, (h, w, 3), np.uint8)}
         if depth:
@@ -121,6 +122,8 @@ class EmbodiedQAEnv(gym.Env):
         self._renderer: Renderer | None = None
         self._states: dict[int, _HouseState] = {}
         self._current: int | None = None
+        self._ready = False
+        self._n_tokens = len(question_vocab())  # valid question token ids: 0..n-1
         self._frame: Frame | None = None
 
     # -- houses --------------------------------------------------------------------------------
@@ -156,12 +159,15 @@ class EmbodiedQAEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode; see the class docstring's Starting State section."""
         super().reset(seed=seed)
+        self._ready = False  # a reset that fails leaves no episode to step
         options = options or {}
         k = options.get("house")
         if k is None:
             k = int(self.np_random.integers(self.n_houses))
-        if not 0 <= k < self.n_houses:
-            raise ValueError(f"options['house'] = {k} but the env has {self.n_houses} houses")
+        if not _is_int(k) or not 0 <= k < self.n_houses:
+            raise ValueError(
+                f"options['house'] = {k!r}: must be an integer in 0..{self.n_houses - 1}"
+            )
         st = self._state(k)
         if self._renderer is None:
             self._renderer = Renderer(self.width, self.height)
@@ -180,7 +186,14 @@ class EmbodiedQAEnv(gym.Env):
             x, y = st.grid.cell_to_world(int(i), int(j))
             self.pose = Pose(x, y, int(self.np_random.integers(N_HEADINGS)))
         if "target_object" in options:
-            self.target_object = options["target_object"]
+            t = options["target_object"]
+            n = len(st.house.objects)
+            if t is not None and (not _is_int(t) or not 0 <= t < n):
+                raise ValueError(
+                    f"options['target_object'] = {t!r}: must be None or an object id in "
+                    f"0..{n - 1} of {st.house.id}"
+                )
+            self.target_object = None if t is None else int(t)
         elif st.house.objects:
             self.target_object = int(self.np_random.integers(len(st.house.objects)))
         else:
@@ -188,25 +201,36 @@ class EmbodiedQAEnv(gym.Env):
         self._distance_field = None
         if self.target_object is not None:
             obj = st.house.objects[self.target_object]
-            region = target_region(st.grid, st.house, self.target_object, obj.room)
+            region = target_region(
+                st.grid, st.house, self.target_object, obj.room, self.target_margin
+            )
             if region.any():
                 self._distance_field = st.grid.distance_to(region)
         question = np.zeros(QUESTION_LENGTH, dtype=np.int64)
-        tokens = list(options.get("question", ()))[:QUESTION_LENGTH]
+        tokens = list(options.get("question", ()))
+        n_tokens = self._n_tokens
+        if len(tokens) > QUESTION_LENGTH or not all(
+            _is_int(t) and 0 <= t < n_tokens for t in tokens
+        ):
+            raise ValueError(
+                f"options['question'] must be at most {QUESTION_LENGTH} token ids in "
+                f"0..{n_tokens - 1} (eqa.questions.vocab.question_tokens makes them)"
+            )
         question[: len(tokens)] = tokens
         self.question = question
         self.actions_taken = 0
         self.path = [(self.pose.x, self.pose.y)]
         self._distance = self._geodesic()
+        self._ready = True
         return self._observe(), self._info(collision=False)
 
     def step(self, action):
         """Apply one action; see the class docstring's Rewards and Episode End sections."""
-        if self._current is None:
-            raise RuntimeError("call reset() before step()")
+        if self._current is None or not self._ready:
+            raise RuntimeError("call reset() (successfully) before step()")
+        if not _is_int(action) or not self.action_space.contains(action):
+            raise ValueError(f"action {action!r} is not in Discrete(4): an integer, {ACTION_NAMES}")
         action = int(action)
-        if action not in (FORWARD, TURN_LEFT, TURN_RIGHT, STOP):
-            raise ValueError(f"action {action} is not in Discrete(4): {ACTION_NAMES}")
         self.pose, collided = step_pose(self.pose, action, self._state(self._current).collider)
         self.actions_taken += 1
         if action == FORWARD and not collided:
@@ -294,6 +318,13 @@ class EmbodiedQAEnv(gym.Env):
         state["_current"] = None
         state["_frame"] = None
         return state
+
+
+def _is_int(v: Any) -> bool:
+    """An integer (Python or numpy, 0-d arrays included), not a bool, float or string."""
+    if isinstance(v, np.ndarray) and v.shape == ():
+        v = v.item()
+    return isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
 
 
 def register_envs() -> None:

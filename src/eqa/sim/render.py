@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,6 +64,20 @@ void main() {
     out_ids = v_ids;
 }
 """
+
+
+_bound = threading.local()  # .ctx: the context a Renderer last made current on this thread
+
+
+def _make_current(ctx) -> None:
+    """Make ``ctx`` the current GL context (EGL binds one per thread) unless it already is.
+
+    Every Renderer method that touches GL calls this first, so that several renderers (or envs)
+    in one process each draw into and read from their own framebuffer.
+    """
+    if getattr(_bound, "ctx", None) is not ctx:
+        ctx.__enter__()
+        _bound.ctx = ctx
 
 
 class RendererUnavailable(RuntimeError):
@@ -176,6 +191,7 @@ class Renderer:
         self.vfov_deg = vfov_deg
         self._own_ctx = ctx is None
         self.ctx = ctx or create_context()
+        _make_current(self.ctx)
         # OpenGL's first pixel row is the bottom one. Flipping y in the projection renders the
         # image upside down, so rows read back top first and arrays need no copy; the flip
         # mirrors the winding too, hence clockwise front faces below.
@@ -200,6 +216,7 @@ class Renderer:
         the tiles outside the view frustum; the visible tiles, nearest first, go to the GPU as
         one indirect multi-draw (``glMultiDrawArraysIndirect``): still one draw call per frame.
         """
+        _make_current(self.ctx)
         if self.vbo is not None:
             self.vao.release()
             self.vbo.release()
@@ -287,6 +304,7 @@ class Renderer:
         semantic: bool = True,
     ) -> Frame:
         """Render from camera position (x, y, height) looking along heading ``yaw`` (radians)."""
+        _make_current(self.ctx)
         self._draw(x, y, yaw, height, pitch)
         h, w = self.height, self.width
         rgb = self._read(3, 0, "f1", np.uint8).reshape(h, w, 3)
@@ -308,6 +326,7 @@ class Renderer:
         """Free GL objects and, if this renderer created it, the context."""
         if self._released:
             return
+        _make_current(self.ctx)
         for obj in (
             self.vao,
             self.vbo,
@@ -323,6 +342,7 @@ class Renderer:
         self.prog.release()
         if self._own_ctx:
             self.ctx.release()
+            _bound.ctx = None  # nothing is current any more; the next user binds its own
         self._released = True
 
     def __enter__(self) -> Renderer:

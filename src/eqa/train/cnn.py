@@ -19,6 +19,7 @@ import torch.nn.functional as F
 
 from eqa.data.cache import build_frames
 from eqa.data.format import load_dataset
+from eqa.fileio import locked
 from eqa.house.catalog import SEMANTIC_NAMES
 from eqa.models.checkpoint import save_checkpoint
 from eqa.models.cnn import OUTPUT_STRIDE, MultitaskCNN
@@ -114,6 +115,7 @@ def evaluate_cnn(
     }
 
 
+@locked("run_dir", "eqa train cnn")
 def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any]:
     """Pretrain (or resume) the multitask CNN; returns the final val metrics."""
     data_dir, run_dir = Path(data_dir), Path(run_dir)
@@ -178,6 +180,7 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     )
     save_checkpoint(
         run_dir / "cnn.pt",
+        kind="cnn",
         model=model.state_dict(),
         config=cfg,
         dataset=dataset["fingerprint"],

@@ -24,6 +24,7 @@ import torch.nn.functional as F
 
 from eqa.data.format import DatasetRecord, load_dataset
 from eqa.data.pathfeats import WINDOW, path_features
+from eqa.fileio import locked
 from eqa.models.checkpoint import save_checkpoint
 from eqa.models.nav import (
     N_FRAMES,
@@ -142,6 +143,7 @@ def nav_loss(
     return loss, {"accuracy": float((logits.argmax(-1) == acts).float().mean())}
 
 
+@locked("run_dir", "eqa train nav")
 def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any]:
     """Train (or resume) one navigator by imitation; returns val metrics of the kept epoch."""
     data_dir, run_dir = Path(data_dir), Path(run_dir)
@@ -217,7 +219,7 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     metrics = {"val_loss": best, **{f"val_{k}": x for k, x in val_metrics.items() if k != "loss"}}
     metrics["train_seconds"] = round(time.perf_counter() - t0, 1)
     save_checkpoint(
-        run_dir / f"{name}.pt", model=model.state_dict(), config=cfg,
+        run_dir / f"{name}.pt", kind=f"nav:{cfg.model}", model=model.state_dict(), config=cfg,
         dataset=dataset["fingerprint"], encoder=enc_key, feature_dim=int(feats.shape[-1]),
         vocab_size=len(dataset["vocab"]["questions"]), metrics=metrics,
     )  # fmt: skip

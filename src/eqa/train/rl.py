@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from eqa.data.format import DatasetRecord, load_dataset
+from eqa.fileio import locked
 from eqa.models.checkpoint import load_navigator, save_checkpoint
 from eqa.models.nav import Hierarchy, pacman_logprobs
 from eqa.parallel import WorkerPool, default_workers
@@ -134,21 +135,32 @@ def policy_loss(model, episodes: list[Episode], cfg: RLConfig, baseline: float):
 def sample_jobs(
     dataset: DatasetRecord, cfg: RLConfig, rng: np.random.Generator, level: int
 ) -> list[HouseJob]:
-    """One iteration's rollouts: ``houses`` train houses, ``questions`` questions each."""
-    houses = [h for h in dataset["splits"]["train"] if dataset["questions"].get(h)]
+    """One iteration's rollouts: ``houses`` train houses, ``questions`` questions each.
+
+    Each question gets a T-k of the curriculum; one whose path is shorter than k takes the
+    farthest level its path has (questions shorter than T-10 are never sampled).
+    """
+    fits = lambda q: len(q["expert"]["actions"]) >= LEVELS[0]  # noqa: E731
+    houses = [
+        h for h in dataset["splits"]["train"] if any(map(fits, dataset["questions"].get(h, [])))
+    ]
     if not houses:
-        raise ValueError("the dataset has no train questions to fine-tune on")
+        raise ValueError(f"the dataset has no train question with a path of {LEVELS[0]} actions")
     jobs = []
     for hid in rng.choice(houses, size=min(cfg.houses, len(houses)), replace=False):
-        qs = dataset["questions"][hid]
+        qs = [q for q in dataset["questions"][hid] if fits(q)]
         pick = rng.choice(len(qs), size=min(cfg.questions, len(qs)), replace=False)
         spawn = rng.choice(LEVELS[: level + 1], size=len(pick))  # each question its own T-k
+        for j, i in enumerate(pick):
+            n = len(qs[i]["expert"]["actions"])
+            spawn[j] = max(k for k in LEVELS if k <= min(n, spawn[j]))
         for k in sorted({int(x) for x in spawn}):
             ids = [qs[i]["id"] for i in pick[spawn == k]]
             jobs.append(HouseJob(str(hid), ids, [f"T{k}"], [ROW]))
     return jobs
 
 
+@locked("run_dir", "eqa train rl")
 def train_rl(
     cfg: RLConfig, data_dir, run_dir, workers: int | None = None, progress=None
 ) -> dict[str, Any]:
@@ -160,7 +172,7 @@ def train_rl(
                       (il, "eqa train nav --model pacman")):  # fmt: skip
         if not need.exists():
             raise FileNotFoundError(f"{need}: missing; run `{how} --run {run_dir}` first")
-    model, il_ck = load_navigator(il, dataset)
+    model, il_ck = load_navigator(il, dataset, kind="pacman")
     model.train()
     gen = seed_everything(cfg.seed)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -179,6 +191,7 @@ def train_rl(
         "cnn_ckpt": str(run_dir / "cnn.pt"),
         "vqa_ckpt": str(run_dir / "vqa.pt"),
         "navigators": {ROW: str(il)},
+        "kinds": {ROW: "pacman"},
     }
     with (
         WorkerPool(workers or default_workers(), RolloutWorker, **worker) as pool,
@@ -240,7 +253,7 @@ def train_rl(
                "moving_average_reward": round(state["avg_reward"] / corr, 4),
                "train_seconds": round(seconds, 1), "rollout_steps": steps}  # fmt: skip
     save_checkpoint(
-        run_dir / "nav_pacman-rl.pt", model=model.state_dict(),
+        run_dir / "nav_pacman-rl.pt", kind="nav:pacman-rl", model=model.state_dict(),
         config={**il_ck["config"], "rl": cfg.__dict__}, dataset=dataset["fingerprint"],
         encoder=il_ck["encoder"], feature_dim=il_ck["feature_dim"],
         vocab_size=il_ck["vocab_size"], metrics=metrics,

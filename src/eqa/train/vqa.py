@@ -8,7 +8,6 @@ and ``vqa.pt`` / ``blind.pt`` (final: weights, config, dataset fingerprint, enco
 
 from __future__ import annotations
 
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,8 +19,9 @@ import torch.nn.functional as F
 
 from eqa.data.cache import question_features
 from eqa.data.format import load_dataset, question_table
+from eqa.fileio import atomic_write_bytes, locked
 from eqa.metrics import answer_metrics, ranks
-from eqa.models.checkpoint import make_answerer, save_checkpoint
+from eqa.models.checkpoint import load_encoder, make_answerer, save_checkpoint
 from eqa.models.vqa import predict_answers
 from eqa.progress import silent
 from eqa.train.common import Logger, resume, save_last, seed_everything
@@ -49,14 +49,35 @@ class VQAConfig:
     """Keep the epoch with the best val "accuracy" or "mrr" (mean reciprocal rank)."""
 
 
+def adopt_cnn(cnn_ckpt, run_dir) -> None:
+    """Copy the pretrained CNN ``cnn_ckpt`` into ``run_dir/cnn.pt``, never losing a trained one.
+
+    The source is checked first (a bad file is refused under its own name, and nothing is
+    written); a run folder that already holds a different CNN is refused too, since its
+    answerers and navigators were trained on that one.
+    """
+    src, dst = Path(cnn_ckpt), Path(run_dir) / "cnn.pt"
+    if dst.exists() and src.resolve() == dst.resolve():
+        return
+    load_encoder(src)  # raises, naming src, for anything but a readable CNN checkpoint
+    data = src.read_bytes()
+    if dst.exists():
+        if dst.read_bytes() == data:
+            return
+        raise ValueError(
+            f"{dst} already holds another CNN (the one this run's models were trained on); "
+            f"use a new --run folder for {src}, or remove {dst} yourself"
+        )
+    atomic_write_bytes(dst, data)
+
+
+@locked("run_dir", "eqa train vqa")
 def train_vqa(cfg: VQAConfig, data_dir, cnn_ckpt, run_dir, progress=None) -> dict[str, Any]:
     """Train (or resume) a VQA or blind model; returns val metrics of the kept epoch."""
     data_dir, run_dir = Path(data_dir), Path(run_dir)
     dataset = load_dataset(data_dir)
     # The run folder keeps the encoder its answerers were trained on (evaluation reads it).
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if Path(cnn_ckpt).resolve() != (run_dir / "cnn.pt").resolve():
-        shutil.copyfile(cnn_ckpt, run_dir / "cnn.pt")
+    adopt_cnn(cnn_ckpt, run_dir)
     feats, ids, enc_key = question_features(data_dir, dataset, run_dir / "cnn.pt", progress)
     table = question_table(dataset, ids)
     train_idx = np.flatnonzero(table["splits"] == "train")
@@ -108,6 +129,7 @@ def train_vqa(cfg: VQAConfig, data_dir, cnn_ckpt, run_dir, progress=None) -> dic
     metrics = {f"val_{cfg.select}": best_acc, "train_seconds": round(time.perf_counter() - t0, 1)}
     save_checkpoint(
         run_dir / f"{name}.pt",
+        kind=name,
         model=model.state_dict(),
         config=cfg,
         dataset=dataset["fingerprint"],
