@@ -8,7 +8,16 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from eqa.cli.common import console, emit_json, fail, finite, out_file, out_folder, progress_bar
+from eqa.cli.common import (
+    console,
+    emit_json,
+    fail,
+    finite,
+    out_file,
+    out_folder,
+    progress_bar,
+    user_errors,
+)
 
 app = typer.Typer(
     help="EQA datasets: questions, entropy filter, expert paths.", no_args_is_help=True
@@ -46,7 +55,10 @@ def build(
     console.print(
         f"building {cfg.preset}: {cfg.houses} houses {cfg.splits}, types {cfg.types}, seed {seed}"
     )
-    s = build_dataset(cfg, out, workers=workers, progress=progress_bar)
+    try:
+        s = build_dataset(cfg, out, workers=workers, progress=progress_bar)
+    except user_errors() as e:
+        raise fail(str(e)) from None
     if s["houses_regenerated"]:
         console.print(
             f"{s['houses_regenerated']} house files differed from what seed {seed} gives "

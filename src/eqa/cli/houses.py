@@ -8,7 +8,15 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from eqa.cli.common import console, emit_json, fail, out_file, out_folder, progress_bar
+from eqa.cli.common import (
+    console,
+    emit_json,
+    fail,
+    out_file,
+    out_folder,
+    progress_bar,
+    user_errors,
+)
 from eqa.house.model import HouseFormatError, load_house
 
 app = typer.Typer(
@@ -38,8 +46,11 @@ def generate(
     """Generate N houses; a rerun keeps finished files and writes only the missing ones."""
     from eqa.house.generate import write_houses
 
-    with progress_bar("generating houses", n) as advance:
-        counts = write_houses(seed, n, out, workers=workers, force=force, progress=advance)
+    try:
+        with progress_bar("generating houses", n) as advance:
+            counts = write_houses(seed, n, out, workers=workers, force=force, progress=advance)
+    except user_errors() as e:
+        raise fail(str(e)) from None
     console.print(
         f"{counts['written']} houses written, {counts['kept']} kept, "
         f"{counts['regenerated']} regenerated (differed from their seed), in {out} "

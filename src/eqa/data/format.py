@@ -281,8 +281,14 @@ def validate_dataset(d: Any, source: str = "<dataset>") -> None:
             and the fix.
     """
     c = _Check(source)
-    if not isinstance(d, dict) or d.get("format") != FORMAT_NAME:
-        raise DatasetFormatError(f"{source}: not an {FORMAT_NAME} file; {c.fix}")
+    if not isinstance(d, dict):
+        raise DatasetFormatError(
+            f"{source}: not an {FORMAT_NAME} file (not a JSON object); {c.fix}"
+        )
+    if d.get("format") != FORMAT_NAME:
+        raise DatasetFormatError(
+            f"{source}: not an {FORMAT_NAME} file (field 'format' is {d.get('format')!r}); {c.fix}"
+        )
     if d.get("version") != FORMAT_VERSION:
         raise DatasetFormatError(
             f"{source}: version {d.get('version')!r}, this eqa reads version {FORMAT_VERSION}; "
@@ -299,17 +305,22 @@ def validate_dataset(d: Any, source: str = "<dataset>") -> None:
             raise c.fail("config.target_margin", f"must be positive, got {margin}")
     splits = c.dict_(d["splits"], "splits")
     digests = c.dict_(d["house_sha256"], "house_sha256")
+    for h, digest in digests.items():
+        c.str_(digest, f"house_sha256.{h}")
     seen: set[str] = set()
     for split in SPLITS:
         if split not in splits:
             raise c.fail(f"split '{split}'", "is missing")
         houses = c.list_(splits[split], f"splits.{split}")
         for i, h in enumerate(houses):
-            c.str_(h, f"splits.{split}[{i}]")
+            where = f"splits.{split}[{i}]"
+            c.str_(h, where)
             if h in seen:
-                raise c.fail(f"house {h}", "is in two splits")
+                raise c.fail(where, f"names house {h!r}, which is in two splits")
             if h not in digests:
-                raise c.fail(f"house {h}", "has no entry in house_sha256 (it would go unchecked)")
+                raise c.fail(
+                    where, f"names house {h!r}, which has no entry in house_sha256 (unchecked)"
+                )
             seen.add(h)
     vocab = c.dict_(d["vocab"], "vocab")
     for name in ("questions", "answers"):
@@ -335,7 +346,7 @@ def _check_question(c: _Check, q: Any, where: str, hid: str, answers: dict) -> N
     c.str_(q["type"], f"{where}.type")
     if q.get("house", hid) != hid:
         raise c.fail(f"{where}.house", f"is {q.get('house')!r} but the question is under {hid}")
-    if q["answer"] not in answers:
+    if c.str_(q["answer"], f"{where}.answer") not in answers:
         raise c.fail(f"{where}.answer", f"{q['answer']!r} of {qid} is not in the vocabulary")
     t = c.dict_(q["target"], f"{where}.target")
     if t.get("object") is not None:

@@ -60,14 +60,20 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     except pickle.UnpicklingError as e:
         lines = [ln.strip() for ln in str(e).splitlines() if "GLOBAL" in ln.upper()]
         if not lines:
-            raise CheckpointError(f"{path}: not a readable checkpoint; retrain it") from None
+            raise CheckpointError(
+                f"{path}: not a readable checkpoint (corrupt, truncated or not a torch file); "
+                "retrain it"
+            ) from None
         raise CheckpointError(
             f"{path}: refused: it holds more than weights and plain values ({lines[0][:160]}); "
             "eqa loads weights only and never runs code from a checkpoint. Retrain it with "
             "`eqa train ...`"
         ) from None
-    except Exception as e:
-        raise CheckpointError(f"{path}: not a readable checkpoint ({e}); retrain it") from None
+    except Exception:
+        raise CheckpointError(
+            f"{path}: not a readable checkpoint (corrupt, truncated or not a torch file); "
+            "retrain it"
+        ) from None
     if not isinstance(ck, dict) or not isinstance(ck.get("model"), dict):
         raise CheckpointError(f"{path}: not an eqa checkpoint (no weights in it); retrain it")
     if not isinstance(ck.get("config"), dict):
