@@ -213,15 +213,31 @@ def test_two_envs_stepped_alternately_see_what_each_sees_alone():
 
 
 def test_a_second_writer_into_a_folder_in_use_fails_at_once(tmp_path):
+    import subprocess
+    import sys
+    import time
+
     out = tmp_path / "data"
-    with folder_lock(out, "eqa dataset build --preset tiny"):
+    hold = (
+        "import sys, time; from eqa.fileio import folder_lock\n"
+        "with folder_lock(sys.argv[1], 'eqa dataset build --preset tiny'):\n"
+        "    print('held', flush=True); time.sleep(60)\n"
+    )
+    other = subprocess.Popen([sys.executable, "-c", hold, str(out)], stdout=subprocess.PIPE)
+    try:
+        assert other.stdout.readline().strip() == b"held"
         r = runner.invoke(app, ["dataset", "build", "--preset", "tiny", "--out", str(out)])
         assert r.exit_code == 2
-        assert "is in use by pid" in r.output and "eqa dataset build" in r.output
+        assert f"is in use by pid {other.pid}" in r.output and "eqa dataset build" in r.output
         with pytest.raises(FolderInUse), folder_lock(out, "another"):
             pass
-    with folder_lock(out, "after the first one let go"):  # released on exit
-        pass
+    finally:
+        other.kill()  # like kill -9: the lock goes with the process
+        other.wait()
+    time.sleep(0.1)
+    with folder_lock(out, "after the holder died"):
+        with folder_lock(out, "a stage inside it"):  # re-entrant in one process
+            pass
 
 
 # -- refused with one clear line ------------------------------------------------------------------
@@ -547,3 +563,14 @@ def _small_dataset(tiny) -> dict:
         validate_dataset(d, "small")
         _SMALL.update(d)
     return copy.deepcopy(_SMALL)
+
+
+def test_a_worker_that_cannot_start_fails_the_parent_instead_of_hanging(tiny, tmp_path):
+    from eqa.parallel import WorkerPool
+    from eqa.rollout.episodes import HouseJob, RolloutWorker
+
+    kw = {"data_dir": str(tiny), "cnn_ckpt": str(tmp_path / "missing.pt"),
+          "vqa_ckpt": str(tmp_path / "missing.pt"), "navigators": {}}  # fmt: skip
+    jobs = [HouseJob("s0_00000", [], ["T10"], ["Forward-only"])] * 2
+    with WorkerPool(2, RolloutWorker, **kw) as pool, pytest.raises(FileNotFoundError):
+        list(pool.imap(RolloutWorker.run_house, jobs))

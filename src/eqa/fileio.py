@@ -57,6 +57,9 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+_HELD: set[str] = set()  # the lock files this process holds
+
+
 class FolderInUse(RuntimeError):
     """Another process is writing into the same output folder."""
 
@@ -75,6 +78,10 @@ def folder_lock(folder: str | os.PathLike, what: str) -> Iterator[Path]:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / ".eqa.lock"
+    key = str(path.resolve())
+    if key in _HELD:  # this process holds it already (a stage run by another): re-entrant
+        yield folder
+        return
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -88,8 +95,10 @@ def folder_lock(folder: str | os.PathLike, what: str) -> Iterator[Path]:
         os.ftruncate(fd, 0)
         stamp = time.strftime("%Y-%m-%d %H:%M:%S")
         os.pwrite(fd, f"pid {os.getpid()} ({what}, since {stamp})".encode(), 0)
+        _HELD.add(key)
         yield folder
     finally:
+        _HELD.discard(key)
         os.close(fd)  # releases the lock
 
 

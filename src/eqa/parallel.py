@@ -25,8 +25,11 @@ W = TypeVar("W")
 J = TypeVar("J")
 R = TypeVar("R")
 
-# The one worker object of a worker process (set by the pool's initializer in that process).
+# The one worker object of a worker process (set by the pool's initializer in that process), or
+# the exception its constructor raised: re-raised by the first job, so that the parent fails with
+# it (a raising Pool initializer would be restarted forever and the parent would wait).
 _worker: Any = None
+_failed: BaseException | None = None
 
 
 def default_workers() -> int:
@@ -45,8 +48,12 @@ def _start(factory: Callable[..., Any], kwargs: dict[str, Any]) -> None:
     # The parent handles Ctrl-C and terminates the pool; workers must not print tracebacks.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
+    global _failed
     torch.set_num_threads(1)
-    _worker = factory(**kwargs)
+    try:
+        _worker = factory(**kwargs)
+    except Exception as e:  # noqa: BLE001 - handed to the parent by the first job
+        _failed = e
 
 
 def _die_with_parent() -> None:
@@ -65,6 +72,8 @@ def _die_with_parent() -> None:
 
 def _call(task: tuple[Callable[[Any, Any], Any], Any]) -> Any:
     method, job = task
+    if _failed is not None:
+        raise _failed
     return method(_worker, job)
 
 
@@ -89,11 +98,13 @@ class WorkerPool(Generic[W]):
         return self.pool.imap(_call, [(method, j) for j in jobs], chunksize=1)
 
     def close(self) -> None:
-        """Stop the processes."""
+        """Stop the processes (or close the in-process worker, releasing its renderer)."""
         if self.pool is not None:
             self.pool.terminate()
             self.pool.join()
             self.pool = None
+        if self.local is not None and hasattr(self.local, "close"):
+            self.local.close()
         self.local = None
 
     def __enter__(self) -> WorkerPool[W]:

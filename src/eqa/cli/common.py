@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -89,6 +90,14 @@ def emit_json(obj: Any) -> None:
 
 
 def fail(message: str) -> typer.Exit:
-    """Print an error for people on stderr and return the exit to raise."""
+    """Print an error for people on stderr and return the exit to raise.
+
+    With ``EQA_DEBUG=1`` in the environment the traceback of the error being handled is printed
+    first (for bug reports: an internal error can surface as a ValueError too).
+    """
+    if os.environ.get("EQA_DEBUG"):
+        import traceback
+
+        traceback.print_exc()
     console.print(f"[bold red]error:[/] {message}", soft_wrap=True, markup=True)
     return typer.Exit(code=2)

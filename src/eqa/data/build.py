@@ -145,6 +145,10 @@ class ExpertWorker:
         self.cfg, self.fingerprint, self.out = cfg, cfg.fingerprint(), Path(out)
         self.renderer = Renderer(VIEW_SIZE)
 
+    def close(self) -> None:
+        """Release the renderer (its GL context)."""
+        self.renderer.release()
+
     def house(self, job: tuple[str, str, list[dict]]) -> tuple[str, dict]:
         """Targets and paths for one house's selected questions (cached per house)."""
         path, digest, questions = Path(job[0]), job[1], job[2]

@@ -51,6 +51,10 @@ class PathFeatureWorker:
         self.feats = np.lib.format.open_memmap(Path(out) / "features.npy", mode="r+")
         self.renderer = Renderer(self.size)
 
+    def close(self) -> None:
+        """Release the renderer (its GL context)."""
+        self.renderer.release()
+
     def encode_house(self, job: tuple[str, list[int], list]) -> tuple[str, int]:
         """Features of one house's paths ``(house, rows, poses per row)``, written to the rows."""
         hid, rows, poses = job

@@ -1,7 +1,7 @@
 """``eqa eval nav``: the paper's main table (navigation and answering at T-10, T-30, T-50).
 
 Every test question's agent is spawned 10, 30 and 50 actions before the end of its expert path
-and run by each navigator for at most 100 actions (:mod:`eqa.evaluate.episodes`); the frozen VQA
+and run by each navigator for at most 100 actions (:mod:`eqa.rollout.episodes`); the frozen VQA
 model answers from its last 5 frames. Metrics per row and spawn (REFERENCE.md, "Metrics"):
 
 - ``d_0``, ``d_T``, ``d_delta`` (= d_0 - d_T), ``d_min``: geodesic metres to the target region
@@ -281,8 +281,9 @@ def eval_nav(
     }
     n_workers = workers or default_workers()
     with (progress or silent)("navigation episodes", len(qids)) as adv:
-        for eps, c in imap(RolloutWorker.run_house, jobs, n_workers, RolloutWorker, **worker):
-            if eps and eps[0].row == "HumanNav":
+        results = imap(RolloutWorker.run_house, jobs, n_workers, RolloutWorker, **worker)
+        for job, (eps, c) in zip(jobs, results, strict=True):
+            if job.rows == ["HumanNav"]:
                 episodes += [e for e in eps if (e.question, e.spawn, "HumanNav") in replays]
                 continue
             episodes += eps

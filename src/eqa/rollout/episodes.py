@@ -207,6 +207,10 @@ class RolloutWorker:
         self.margin = target_margin(self.dataset)
         self.houses: dict[str, tuple[House, OccupancyGrid, Collider, Mesh]] = {}
 
+    def close(self) -> None:
+        """Release the renderer (its GL context)."""
+        self.renderer.release()
+
     def house(self, hid: str) -> tuple[House, OccupancyGrid, Collider, Mesh]:
         """House, grid, collider and mesh of ``hid``, kept for the most recent houses."""
         if hid not in self.houses:

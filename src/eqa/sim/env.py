@@ -81,7 +81,8 @@ class EmbodiedQAEnv(gym.Env):
     the target region's margin around the object (m), as in the datasets.
 
     ## Version History
-    v0: first version.
+    v0: first version (the default target margin became 0.5 m with dataset build version 3;
+    pass ``target_margin=1.0`` for the earlier reward).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -168,6 +169,7 @@ class EmbodiedQAEnv(gym.Env):
             raise ValueError(
                 f"options['house'] = {k!r}: must be an integer in 0..{self.n_houses - 1}"
             )
+        k = int(k)
         st = self._state(k)
         if self._renderer is None:
             self._renderer = Renderer(self.width, self.height)

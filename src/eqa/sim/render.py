@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import os
 import threading
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,7 +67,7 @@ void main() {
 """
 
 
-_bound = threading.local()  # .ctx: the context a Renderer last made current on this thread
+_bound = threading.local()  # .ctx: weak reference to the context last made current here
 
 
 def _make_current(ctx) -> None:
@@ -75,9 +76,10 @@ def _make_current(ctx) -> None:
     Every Renderer method that touches GL calls this first, so that several renderers (or envs)
     in one process each draw into and read from their own framebuffer.
     """
-    if getattr(_bound, "ctx", None) is not ctx:
+    bound = getattr(_bound, "ctx", None)
+    if bound is None or bound() is not ctx:
         ctx.__enter__()
-        _bound.ctx = ctx
+        _bound.ctx = weakref.ref(ctx)
 
 
 class RendererUnavailable(RuntimeError):

@@ -27,7 +27,8 @@ import torch
 
 from eqa.data.format import DatasetRecord, load_dataset
 from eqa.fileio import locked
-from eqa.models.checkpoint import load_navigator, save_checkpoint
+from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator, save_checkpoint
+from eqa.models.cnn import Encoder
 from eqa.models.nav import Hierarchy, pacman_logprobs
 from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
@@ -173,6 +174,9 @@ def train_rl(
         if not need.exists():
             raise FileNotFoundError(f"{need}: missing; run `{how} --run {run_dir}` first")
     model, il_ck = load_navigator(il, dataset, kind="pacman")
+    # Check the encoder and the answerer here, not first in the workers.
+    cnn = load_encoder(run_dir / "cnn.pt")[1]
+    load_answerer(run_dir / "vqa.pt", dataset, Encoder.feature_dim(cnn["config"]["size"]), "vqa")
     model.train()
     gen = seed_everything(cfg.seed)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
