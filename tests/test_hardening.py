@@ -481,7 +481,9 @@ def _mutate(obj, data):
     return path
 
 
-FUZZ = settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
+FUZZ = settings(
+    max_examples=2000, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck)
+)
 
 
 @FUZZ
@@ -525,7 +527,7 @@ def test_fuzz_demos_loader(rows):
         assert all(all(0 <= a <= 3 for a in v) for v in out.values())
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(cut=st.integers(0, 2000))
 def test_fuzz_truncated_house_files(cut, tmp_path_factory):
     path = tmp_path_factory.mktemp("cut") / "h.json"

@@ -331,7 +331,9 @@ def validate_dataset(d: Any, source: str = "<dataset>") -> None:
     questions = c.dict_(d["questions"], "questions")
     for hid, qs in questions.items():
         if hid not in seen:
-            raise c.fail(f"questions.{hid}", "is about a house in no split")
+            raise c.fail(
+                f"questions.{hid}", "is about a house in no split (splits.train, val, test)"
+            )
         for i, q in enumerate(c.list_(qs, f"questions.{hid}")):
             _check_question(c, q, f"questions.{hid}[{i}]", hid, answers)
 
