@@ -20,8 +20,9 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from eqa.cli.main import app
+from eqa.data.demos import DemosFormatError, parse_demo_rows
 from eqa.data.format import DatasetFormatError, load_dataset, validate_dataset
-from eqa.evaluate.nav import DemosFormatError, human_replays, parse_demo_rows
+from eqa.evaluate.nav import human_replays
 from eqa.fileio import FolderInUse, atomic_path, atomic_write_text, folder_lock
 from eqa.house.generate import generate_house
 from eqa.house.grid import OccupancyGrid

@@ -170,3 +170,49 @@ def test_rewards_stay_finite_where_a_distance_is_unknown():
     e = _episode([float("inf"), float("inf"), 1.0, 1.0], [1, 1, 2, 2])
     r = episode_rewards(e, cfg)
     assert np.isfinite(r).all() and r[-1] == pytest.approx(1.0 - 0.005)
+
+
+def test_the_expert_policy_reaches_the_view_from_states_off_its_path(tiny):
+    """DAgger's labels: following the expert's action from perturbed states reaches the view."""
+    from eqa.data.format import house_path, load_dataset
+    from eqa.expert.policy import REACH, ExpertPolicy
+    from eqa.house.model import load_house
+    from eqa.sim.agent import STOP, Collider, Pose, step_pose
+
+    d = load_dataset(tiny)
+    rng = np.random.default_rng(0)
+    tried = reached = hits = 0
+    extra = []
+    for hid in sorted(h for h in d["questions"] if d["questions"][h]):
+        collider = Collider(load_house(house_path(tiny, d, hid)))
+        for q in d["questions"][hid][:3]:
+            goal = q["target"]["pose"]
+            policy = ExpertPolicy(collider, goal)
+            poses = q["expert"]["poses"]
+            assert policy.action(*goal) == STOP
+            # Off the path: nudged positions and headings, then closed loop in the simulator.
+            for i in (0, len(poses) // 2):
+                x, y, h = poses[i]
+                pose = Pose(x + rng.normal(0, 0.04), y + rng.normal(0, 0.04), (h + 3) % 40)
+                if not collider.free(pose.x, pose.y):
+                    continue
+                tried += 1
+                needed = len(poses) - 1 - i
+                steps = 0
+                while steps < 3 * needed + 20:
+                    a = policy.action(pose.x, pose.y, pose.heading)
+                    if a == STOP:
+                        break
+                    steps += 1
+                    assert a >= 0, "a free pose near the path has a label"
+                    pose, hit = step_pose(pose, a, collider)
+                    hits += hit
+                near = np.hypot(pose.x - goal[0], pose.y - goal[1]) <= REACH
+                if a == STOP and near and pose.heading == goal[2]:
+                    reached += 1
+                    extra.append(steps / needed)
+    # It never walks into a wall, nearly always arrives, and about as fast as the stored path
+    # (the nudged heading costs a few turns more).
+    assert tried >= 20 and hits == 0
+    assert reached >= 0.9 * tried
+    assert np.median(extra) < 1.3

@@ -3,6 +3,7 @@
 import json
 import shutil
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -30,18 +31,42 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["iterations"] == 2
     assert "reward/episode" in (run / "tb_rl" / "log.txt").read_text()
+    r = runner.invoke(app, ["train", "dagger", "--data", str(tiny), "--run", str(run),
+                            "--preset", "tiny", "--workers", "2", "--json"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    assert m["rounds"] == 1 and m["aggregated_episodes"] > 0
+    assert 0 <= m["history"][0]["label_agreement"] <= 1
+    assert load_checkpoint(run / "nav_lstm-q-dagger.pt")["kind"] == "nav:lstm-q-dagger"
     args = ["eval", "nav", "--data", str(tiny), "--ckpt", str(run), "--json"]
+    # Before the navigators' answerer exists every row answers with the paper's VQA.
+    r = runner.invoke(app, [*args, "--workers", "1", "--row", "ShortestPath+VQA"])
+    assert r.exit_code == 0, r.output
+    paper_vqa = json.loads(r.stdout)
+    assert paper_vqa["answerers"]["others"] == "vqa.pt"
+    r = runner.invoke(app, ["train", "vqa-nav", "--data", str(tiny), "--run", str(run),
+                            "--preset", "tiny", "--workers", "2", "--json"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    assert m["train_episodes"] > 0 and m["val_accuracy"] >= m["val_accuracy_before"]
     r = runner.invoke(app, [*args, "--workers", "1"])
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)
+    assert out["answerers"] == {"ShortestPath+VQA": "vqa.pt", "others": "vqa-nav.pt"}
+    # The oracle row keeps the paper's VQA: its answers do not change.
+    assert out["rows"]["ShortestPath+VQA"] == paper_vqa["rows"]["ShortestPath+VQA"]
     rows = {"Reactive", "LSTM", "Reactive+Q", "LSTM+Q", "PACMAN+Q", "PACMAN-RL+Q",
-            "Forward-only", "Random", "ShortestPath+VQA"}  # fmt: skip
+            "LSTM+Q-DAgger", "Forward-only", "Random", "ShortestPath+VQA"}  # fmt: skip
     assert set(out["rows"]) == rows and out["questions"] > 0
     for row in rows:
         for s in SPAWNS:
             assert set(METRICS) <= set(out["rows"][row][s])
     # The expert ends inside the target region and stops; forward-only never stops.
     for s in SPAWNS:
+        # The expert's last frames show its object (the best view); "visible" counts them.
+        vis = out["rows"]["ShortestPath+VQA"][s]["visible"]
+        if vis is not None and np.isfinite(vis):
+            assert vis == 1.0
         assert out["rows"]["ShortestPath+VQA"][s]["d_T"] == 0.0
         assert out["rows"]["ShortestPath+VQA"][s]["stop"] == 1.0
         assert out["rows"]["Forward-only"][s]["stop"] == 0.0

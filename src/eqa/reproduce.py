@@ -2,7 +2,8 @@
 
 Stages, each skipped when its output exists (and each resumable inside, from its own
 checkpoints): dataset -> CNN pretraining -> VQA and blind answerers -> the five imitation
-navigators -> PACMAN RL fine-tuning -> the table on the test split. The results folder holds
+navigators -> PACMAN RL fine-tuning -> DAgger on LSTM+Q -> the VQA fine-tuned on navigators'
+frames -> the table on the test split. The results folder holds
 ``data/`` (unless ``--data`` points elsewhere), ``run/`` (checkpoints, TensorBoard logs),
 ``configs.json`` (every stage's config) and ``table.md`` / ``table.json``.
 """
@@ -38,9 +39,11 @@ def reproduce(
     from eqa.evaluate.nav import eval_nav, write_results
     from eqa.train.cnn import CNNConfig, train_cnn
     from eqa.train.common import make_config
+    from eqa.train.dagger import DaggerConfig, train_dagger
     from eqa.train.nav import NavConfig, train_nav
     from eqa.train.rl import RLConfig, train_rl
     from eqa.train.vqa import VQAConfig, train_vqa
+    from eqa.train.vqa_nav import VQANavConfig, train_vqa_nav
 
     if preset not in DATASET_PRESET:
         raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(DATASET_PRESET)}")
@@ -83,6 +86,14 @@ def reproduce(
     configs["rl"] = asdict(rcfg)
     stage("rl", (run / "nav_pacman-rl.pt").exists(),
           lambda: train_rl(rcfg, data, run, progress=bar))  # fmt: skip
+    dgcfg = make_config(DaggerConfig, preset, "dagger", seed=seed)
+    configs["dagger"] = asdict(dgcfg)
+    stage("dagger", (run / "nav_lstm-q-dagger.pt").exists(),
+          lambda: train_dagger(dgcfg, data, run, progress=bar))  # fmt: skip
+    vncfg = make_config(VQANavConfig, preset, "vqa-nav", seed=seed)
+    configs["vqa-nav"] = asdict(vncfg)
+    stage("vqa-nav", (run / "vqa-nav.pt").exists(),
+          lambda: train_vqa_nav(vncfg, data, run, progress=bar))  # fmt: skip
     atomic_write_text(out / "configs.json", json.dumps(configs, indent=1))
     result: dict[str, Any] = {}
 

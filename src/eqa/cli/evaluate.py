@@ -112,7 +112,8 @@ def print_nav_table(result: dict) -> None:
     cols = (("d_0", "d_0", False), ("d_T", "d_T", False), ("d_delta", "d_Δ", False),
             ("d_min", "d_min", False),
             ("r_T", "%r_T", True), ("r_e", "%r_e", True), ("stop", "%stop", True),
-            ("mean_rank", "MR", False), ("accuracy", "acc", True))  # fmt: skip
+            ("visible", "%vis", True), ("mean_rank", "MR", False),
+            ("accuracy", "acc", True))  # fmt: skip
     t = Table(
         title=f"navigation + answering ({result['split']}, {result['questions']} questions; "
         "T-10 / T-30 / T-50; paper's numbers dim)"

@@ -151,3 +151,68 @@ def rl(
             f"{run}/nav_pacman-rl.pt"
         ),
     )
+
+
+@app.command()
+def dagger(
+    data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
+    run: Path = typer.Option(
+        Path("runs/cpu"),
+        "--run",
+        callback=out_folder,
+        help="Run folder (cnn.pt, vqa.pt, nav_lstm-q.pt).",
+    ),
+    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    seed: int = typer.Option(0, "--seed", min=0),
+    rounds: int | None = typer.Option(None, "--rounds", min=1, help="Override the preset."),
+    workers: int | None = typer.Option(
+        None, "--workers", min=1, help="Rollout processes (one per core)."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+) -> None:
+    """DAgger on LSTM+Q with the exact expert's labels; writes RUN/nav_lstm-q-dagger.pt."""
+    from eqa.train.common import make_config
+    from eqa.train.dagger import DaggerConfig, train_dagger
+
+    _train(
+        lambda: make_config(DaggerConfig, preset, "dagger", seed=seed, rounds=rounds),
+        lambda cfg: train_dagger(cfg, data, run, workers=workers, progress=progress_bar),
+        as_json,
+        lambda m: (
+            f"LSTM+Q-DAgger: {m['rounds']} rounds, {m['aggregated_episodes']} episodes "
+            f"aggregated, last round stop {100 * m['history'][-1]['stop']:.0f}%, d_T "
+            f"{m['history'][-1]['d_T']:.2f} m; {run}/nav_lstm-q-dagger.pt"
+        ),
+    )
+
+
+@app.command("vqa-nav")
+def vqa_nav(
+    data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
+    run: Path = typer.Option(
+        Path("runs/cpu"),
+        "--run",
+        callback=out_folder,
+        help="Run folder (cnn.pt, vqa.pt and the navigators whose frames it learns from).",
+    ),
+    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    seed: int = typer.Option(0, "--seed", min=0),
+    epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
+    workers: int | None = typer.Option(
+        None, "--workers", min=1, help="Rollout processes (one per core)."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+) -> None:
+    """Fine-tune the VQA on navigators' own last frames; writes RUN/vqa-nav.pt."""
+    from eqa.train.common import make_config
+    from eqa.train.vqa_nav import VQANavConfig, train_vqa_nav
+
+    _train(
+        lambda: make_config(VQANavConfig, preset, "vqa-nav", seed=seed, epochs=epochs),
+        lambda cfg: train_vqa_nav(cfg, data, run, workers=workers, progress=progress_bar),
+        as_json,
+        lambda m: (
+            f"vqa-nav: accuracy on val navigators' frames {100 * m['val_accuracy_before']:.1f}% "
+            f"-> {100 * m['val_accuracy']:.1f}%; {run}/vqa-nav.pt"
+        ),
+    )

@@ -10,7 +10,14 @@ model answers from its last 5 frames. Metrics per row and spawn (REFERENCE.md, "
   DistanceToGoal; never 0);
 - ``r_T`` / ``r_e``: share of episodes ending in / ever entering the target's room;
 - ``stop``: share where the agent chose stop before the action limit;
+- ``visible`` (a diagnostic): share of object questions whose target object covers at least 1%
+  of the pixels of one of the 5 frames the answerer sees (the semantic render), so that a row
+  that gets there but does not look is told apart from one that does not get there;
 - ``mean_rank`` and ``accuracy`` of the true answer (ties do not count against it).
+
+The HumanNav row replays the finished episodes people drove in ``eqa web`` (``DATA/demos.sqlite``,
+:mod:`eqa.data.demos`) through the same runner; its cells add ``n`` (episodes), ``operators``
+and ``human_accuracy`` (the people's own answers, beside the VQA's ``accuracy`` from their frames).
 
 A question whose expert path is shorter than k has no T-k episode: it is left out of that
 column and counted in ``spawns_skipped``.
@@ -19,13 +26,13 @@ column and counted in ``spawns_skipped``.
 from __future__ import annotations
 
 import json
-import sqlite3
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from eqa.data.demos import Demonstration, read_demonstrations
 from eqa.data.format import load_dataset, target_margin
 from eqa.fileio import atomic_write_text
 from eqa.metrics import bootstrap_ci
@@ -33,7 +40,7 @@ from eqa.models.checkpoint import SHIPPED, load_answerer, load_encoder, load_nav
 from eqa.models.cnn import Encoder
 from eqa.parallel import default_workers, imap
 from eqa.progress import silent
-from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker
+from eqa.rollout.episodes import VISIBLE_SHARE, Episode, HouseJob, RolloutWorker
 
 SPAWNS = ("T10", "T30", "T50")
 LEARNED = {
@@ -43,13 +50,15 @@ LEARNED = {
     "LSTM+Q": "nav_lstm-q.pt",
     "PACMAN+Q": "nav_pacman.pt",
     "PACMAN-RL+Q": "nav_pacman-rl.pt",
+    "LSTM+Q-DAgger": "nav_lstm-q-dagger.pt",
 }
 BASELINES = ("Forward-only", "Random", "ShortestPath+VQA")
 ROWS = (*LEARNED, *BASELINES, "HumanNav")
 METRICS = ("d_0", "d_T", "d_delta", "d_min", "d_goal_center", "r_T", "r_e", "stop",
-           "mean_rank", "accuracy")  # fmt: skip
-CI_METRICS = ("d_T", "d_delta", "mean_rank", "accuracy")
+           "visible", "mean_rank", "accuracy")  # fmt: skip
+CI_METRICS = ("d_T", "d_delta", "visible", "mean_rank", "accuracy")
 HUMAN_DB = "demos.sqlite"
+NAV_ANSWERER = "vqa-nav.pt"  # answers for the navigating rows when the run has it
 
 # The paper's Table 1 (Das et al. 2018), T-10 / T-30 / T-50; None where it has no entry.
 PAPER: dict[str, dict[str, tuple]] = {
@@ -94,6 +103,8 @@ def episode_metrics(e: Episode) -> dict[str, float]:
         "r_T": float(e.rooms[-1] == e.target_room),
         "r_e": float(any(r == e.target_room for r in e.rooms)),
         "stop": float(e.stopped),
+        # Object questions only: the target covers >= 1% of one of the answer frames.
+        "visible": float(e.visible >= VISIBLE_SHARE) if np.isfinite(e.visible) else np.nan,
         "mean_rank": float(rank),
         "accuracy": float(rank == 1),
         "actions": float(len(e.actions)),
@@ -123,70 +134,39 @@ def aggregate(episodes: list[Episode], types: dict[str, str]) -> dict[str, Any]:
     return {"rows": rows, "by_type": by_type}
 
 
-class DemosFormatError(ValueError):
-    """``demos.sqlite`` is not a database of demonstrations, or one of its rows is bad."""
+def human_replays(data_dir, questions: set[str]) -> list[Demonstration]:
+    """The finished human episodes of ``DATA/demos.sqlite`` about ``questions``.
 
-
-def parse_demo_rows(rows: list, source: str) -> dict[tuple[str, str], list[int]]:
-    """Validated ``(question, spawn, actions JSON)`` rows as {(question, spawn): actions}.
-
-    Raises:
-        DemosFormatError: naming the file, the row and the problem.
-    """
-    out: dict[tuple[str, str], list[int]] = {}
-    for k, row in enumerate(rows, 1):
-
-        def bad(problem: str, k=k) -> DemosFormatError:
-            return DemosFormatError(f"{source}: demos row {k}: {problem}")
-
-        if not isinstance(row, tuple | list) or len(row) != 3:
-            raise bad("must have question, spawn and actions")
-        q, spawn, text = row
-        if not isinstance(q, str) or not q:
-            raise bad(f"question must be a question id, got {q!r}")
-        if spawn not in SPAWNS:
-            raise bad(f"spawn {spawn!r} is not one of {', '.join(SPAWNS)}")
-        if not isinstance(text, str):
-            raise bad(f"actions must be a JSON list, got {type(text).__name__}")
-        try:
-            actions = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise bad(f"actions are not JSON ({e.msg})") from None
-        if not isinstance(actions, list) or not all(
-            type(a) is int and 0 <= a <= 3 for a in actions
-        ):
-            raise bad("actions must be a list of integers 0..3 (forward, left, right, stop)")
-        if (q, spawn) in out:
-            raise bad(f"a second demonstration of {q} from {spawn}")
-        out[(q, spawn)] = actions
-    return out
-
-
-def human_replays(data_dir, questions: set[str]) -> dict[tuple, list[int]]:
-    """Recorded human demonstrations (``DATA/demos.sqlite``) as {(question, spawn, row): actions}.
-
-    The table ``demos(question TEXT, spawn TEXT, actions TEXT)`` holds one JSON action list per
-    (question, spawn); the web tele-operation app writes it. Missing file: no demonstrations.
+    The web app (``eqa web``) records them (:mod:`eqa.data.demos`); episodes that the test suite
+    recorded are never counted. Missing file: no demonstrations.
 
     Raises:
         DemosFormatError: for a file that is not such a database, or a bad row.
     """
-    path = Path(data_dir) / HUMAN_DB
-    if not path.exists():
-        return {}
-    try:
-        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-        try:
-            rows = db.execute("SELECT question, spawn, actions FROM demos").fetchall()
-        finally:
-            db.close()
-    except sqlite3.DatabaseError as e:
-        raise DemosFormatError(
-            f"{path}: not a database of demonstrations ({e}); it needs a table "
-            "demos(question TEXT, spawn TEXT, actions TEXT); move it away to evaluate without it"
-        ) from None
-    demos = parse_demo_rows(rows, str(path))
-    return {(q, s, "HumanNav"): a for (q, s), a in demos.items() if q in questions}
+    return [d for d in read_demonstrations(Path(data_dir) / HUMAN_DB) if d.question in questions]
+
+
+def human_jobs(hid: str, demos: list[Demonstration]) -> list[tuple[HouseJob, dict]]:
+    """HumanNav jobs of one house: a job replays at most one episode per (question, spawn).
+
+    Several people (or one person twice) may have driven the same question from the same
+    spawn; the k-th of those goes in the k-th job. Each job comes with {(question, spawn): demo}.
+    """
+    rounds: list[dict[tuple[str, str], Demonstration]] = []
+    for d in demos:
+        key = (d.question, d.spawn)
+        free = next((r for r in rounds if key not in r), None)
+        if free is None:
+            free = {}
+            rounds.append(free)
+        free[key] = d
+    out = []
+    for r in rounds:
+        replays = {(q, sp, "HumanNav"): d.actions for (q, sp), d in r.items()}
+        questions = sorted({q for q, _ in r})
+        spawns = sorted({sp for _, sp in r})
+        out.append((HouseJob(hid, questions, spawns, ["HumanNav"], replays=replays), r))
+    return out
 
 
 def nav_kind(row: str) -> str:
@@ -242,6 +222,9 @@ def eval_nav(
     for r in kinds:
         load_navigator(navs[r], dataset, kinds[r])
     load_answerer(ckpt_dir / "vqa.pt", dataset, answerer_dim(ckpt_dir), kind="vqa")
+    nav_vqa = ckpt_dir / NAV_ANSWERER
+    if nav_vqa.exists():
+        load_answerer(nav_vqa, dataset, answerer_dim(ckpt_dir), kind="vqa-nav")
     qids = [
         q["id"] for h in sorted(dataset["splits"][split]) for q in dataset["questions"].get(h, [])
     ]
@@ -251,23 +234,22 @@ def eval_nav(
         raise ValueError(f"split {split!r} has no questions")
     chosen = set(qids)
     types = {q["id"]: q["type"] for qs in dataset["questions"].values() for q in qs}
-    replays = human_replays(data_dir, chosen) if "HumanNav" in wanted else {}
+    demos = human_replays(data_dir, chosen) if "HumanNav" in wanted else []
     notes = []
     run_rows = [r for r in wanted if r != "HumanNav"]
-    if "HumanNav" in wanted and not replays:
+    if "HumanNav" in wanted and not demos:
         notes.append(
             f"HumanNav: no human demonstrations are recorded ({Path(data_dir) / HUMAN_DB})"
         )
-    jobs = []
+    jobs: list[HouseJob] = []
+    human: dict[int, dict] = {}  # job index -> {(question, spawn): demonstration}
     for hid in sorted(dataset["splits"][split]):
         qs = [q["id"] for q in dataset["questions"].get(hid, []) if q["id"] in chosen]
-        if qs:
+        if qs and run_rows:
             jobs.append(HouseJob(hid, qs, list(SPAWNS), run_rows, seed=seed))
-            hr = {k: v for k, v in replays.items() if k[0] in qs}
-            if hr:
-                spawns = sorted({k[1] for k in hr})
-                questions = sorted({k[0] for k in hr})
-                jobs.append(HouseJob(hid, questions, spawns, ["HumanNav"], replays=hr))
+        for job, by_key in human_jobs(hid, [d for d in demos if d.question in set(qs)]):
+            human[len(jobs)] = by_key
+            jobs.append(job)
     episodes: list[Episode] = []
     counters = {"rendered": 0, "steps": 0}
     skipped = dict.fromkeys(SPAWNS, 0)
@@ -278,13 +260,23 @@ def eval_nav(
         "vqa_ckpt": str(ckpt_dir / "vqa.pt"),
         "navigators": {r: str(p) for r, p in navs.items() if r in run_rows},
         "kinds": kinds,
+        "nav_vqa_ckpt": str(nav_vqa) if nav_vqa.exists() else None,
     }
+    if nav_vqa.exists():
+        notes.append(
+            f"answers: {NAV_ANSWERER} (the VQA fine-tuned on navigators' frames) for every row "
+            "but ShortestPath+VQA, which answers with the paper's vqa.pt"
+        )
     n_workers = workers or default_workers()
     with (progress or silent)("navigation episodes", len(qids)) as adv:
         results = imap(RolloutWorker.run_house, jobs, n_workers, RolloutWorker, **worker)
-        for job, (eps, c) in zip(jobs, results, strict=True):
-            if job.rows == ["HumanNav"]:
-                episodes += [e for e in eps if (e.question, e.spawn, "HumanNav") in replays]
+        for k, (eps, c) in enumerate(results):
+            if k in human:
+                for e in eps:
+                    d = human[k].get((e.question, e.spawn))
+                    if d is not None:
+                        e.record = {"operator": d.operator, "human_answer": d.answer}
+                        episodes.append(e)
                 continue
             episodes += eps
             for k in counters:
@@ -294,6 +286,29 @@ def eval_nav(
             adv(len({e.question for e in eps}))
     seconds = time.perf_counter() - t0
     out = aggregate(episodes, types)
+    truth = {q["id"]: q["answer"] for qs in dataset["questions"].values() for q in qs}
+    for sp, cell in out["rows"].get("HumanNav", {}).items():
+        eps = [e for e in episodes if e.row == "HumanNav" and e.spawn == sp]
+        cell["n"] = len(eps)
+        cell["operators"] = len({e.record["operator"] for e in eps})
+        answered = [e for e in eps if e.record["human_answer"] is not None]
+        # The people's own answers (the VQA's, from their last frames, are "accuracy").
+        cell["human_accuracy"] = (
+            float(np.mean([e.record["human_answer"] == truth[e.question] for e in answered]))
+            if answered
+            else float("nan")
+        )
+        cell["human_answered"] = len(answered)
+    if "HumanNav" in out["rows"]:
+        cells = out["rows"]["HumanNav"]
+        notes.append(
+            "HumanNav: "
+            + "; ".join(
+                f"{sp}: {c['n']} episodes by {c['operators']} operators, their own answers "
+                f"{format_cell(c['human_accuracy'], True)} right"
+                for sp, c in cells.items()
+            )
+        )
     for cells in out["rows"].values():
         for sp, cell in cells.items():
             cell["spawns_skipped"] = skipped.get(sp, 0)
@@ -306,6 +321,10 @@ def eval_nav(
         questions=len(qids),
         split=split,
         checkpoints=str(ckpt_dir),
+        answerers={
+            "ShortestPath+VQA": "vqa.pt",
+            "others": NAV_ANSWERER if nav_vqa.exists() else "vqa.pt",
+        },  # fmt: skip
         notes=notes,
         seconds=round(seconds, 1),
         throughput={
@@ -329,10 +348,12 @@ def format_cell(v, pct: bool) -> str:
 
 def markdown_table(result: dict[str, Any], with_paper: bool = True) -> str:
     """The paper's layout: one line per row, each metric at T-10 / T-30 / T-50."""
-    cols = ("d_0", "d_T", "d_delta", "d_min", "r_T", "r_e", "stop", "mean_rank", "accuracy")
+    cols = ("d_0", "d_T", "d_delta", "d_min", "r_T", "r_e", "stop", "visible", "mean_rank",
+            "accuracy")  # fmt: skip
     names = {"d_0": "d_0", "d_T": "d_T", "d_delta": "d_Δ", "d_min": "d_min", "r_T": "%r_T",
-             "r_e": "%r_e", "stop": "%stop", "mean_rank": "MR", "accuracy": "acc"}  # fmt: skip
-    pct = {"r_T", "r_e", "stop", "accuracy"}
+             "r_e": "%r_e", "stop": "%stop", "visible": "%vis", "mean_rank": "MR",
+             "accuracy": "acc"}  # fmt: skip
+    pct = {"r_T", "r_e", "stop", "visible", "accuracy"}
     head = "| row | " + " | ".join(f"{names[c]} T-10 / 30 / 50" for c in cols) + " |"
     lines = [head, "|---" * (len(cols) + 1) + "|"]
     for row in ROWS:

@@ -41,6 +41,8 @@ from eqa.sim.agent import N_HEADINGS, Collider, Pose, step_pose
 from eqa.sim.render import Renderer
 
 HOUSE_CACHE = 64  # houses a worker keeps loaded (about 6 MB each)
+VISIBLE_SHARE = 0.01  # an object "in view" covers at least this share of a frame's pixels
+PAPER_ANSWERER_ROW = "ShortestPath+VQA"  # answers with the paper's VQA, always
 WARMUP = 5  # expert steps before the spawn that recurrent agents are teacher-forced on
 
 
@@ -75,6 +77,9 @@ class Episode:
     goal_distance: float = float("nan")  # at the end: geodesic metres to the goal's centre
     scores: np.ndarray | None = None  # answer scores
     answer: int = -1
+    visible: float = float("nan")  # largest share of target-object pixels in the answer frames
+    answer_poses: list = field(default_factory=list)  # the 5 poses whose frames were answered from
+    attention: np.ndarray | None = None  # the answerer's weights over those 5 frames
     record: dict[str, Any] = field(default_factory=dict)  # RL: features and decisions
 
 
@@ -186,11 +191,19 @@ class RolloutWorker:
     """Everything one process needs to run episodes: dataset, renderer, encoder, models."""
 
     def __init__(
-        self, data_dir, cnn_ckpt, vqa_ckpt, navigators: dict[str, str], kinds: dict | None = None
+        self,
+        data_dir,
+        cnn_ckpt,
+        vqa_ckpt,
+        navigators: dict[str, str],
+        kinds: dict | None = None,
+        nav_vqa_ckpt: str | None = None,
     ):
         """Load the dataset, the encoder, the answerer, a renderer and ``navigators`` (by row).
 
         ``kinds``: per row, the navigator its checkpoint must hold ("pacman-rl", ...).
+        ``nav_vqa_ckpt``: an answerer trained on navigators' own frames ("vqa-nav"); when given
+        it answers for every row but ShortestPath+VQA, which keeps the paper's VQA.
         """
         self.data_dir = Path(data_dir)
         self.dataset = load_dataset(data_dir, check_houses=False)
@@ -199,6 +212,11 @@ class RolloutWorker:
         self.encoder = inference_encoder(enc)
         dim = Encoder.feature_dim(self.size)
         self.vqa, _ = load_answerer(vqa_ckpt, self.dataset, dim, kind="vqa")
+        self.nav_vqa = (
+            load_answerer(nav_vqa_ckpt, self.dataset, dim, kind="vqa-nav")[0]
+            if nav_vqa_ckpt
+            else None
+        )
         self.renderer = Renderer(self.size)
         kinds = kinds or {}
         self.models = {
@@ -334,6 +352,34 @@ class RolloutWorker:
                     elif len(e.actions) >= job.max_actions:
                         e.done = True
 
+    def _target_shares(self, runs: list[_Running], frames: list[list]) -> list[float]:
+        """Per episode, the largest pixel share of its target object in its answer frames.
+
+        NaN for questions about a room (no object). The semantic render of every distinct
+        pose is drawn once per house.
+        """
+        shares: dict[tuple, np.ndarray] = {}
+        out = []
+        for e, poses in zip(runs, frames, strict=True):
+            obj = e.q["target"].get("object")
+            if obj is None:
+                out.append(float("nan"))
+                continue
+            best = 0.0
+            for x, y, h in poses:
+                key = (round(x, 4), round(y, 4), int(h) % N_HEADINGS)
+                if key not in shares:
+                    inst = self.renderer.render(
+                        x, y, key[2] * 2 * math.pi / N_HEADINGS, depth=False
+                    ).instance
+                    ids, counts = np.unique(inst, return_counts=True)
+                    shares[key] = np.stack([ids, counts / inst.size])
+                ids, frac = shares[key]
+                hit = frac[ids == obj + 1]
+                best = max(best, float(hit[0]) if len(hit) else 0.0)
+            out.append(best)
+        return out
+
     def _answer(self, runs, agents, feats, house, grid, record: bool) -> list[Episode]:
         """Answer from the last 5 frames seen (expert frames before the spawn fill in)."""
         if not runs:
@@ -349,10 +395,18 @@ class RolloutWorker:
         qv = ds["vocab"]["questions"]
         tokens = torch.from_numpy(question_tokens([e.q["question"] for e in runs], qv))
         with torch.no_grad():
-            scores = self.vqa(tokens, f)[0].numpy()
+            logits, att = self.vqa(tokens, f)
+            scores, attention = logits.numpy(), att.numpy()
+            if self.nav_vqa is not None:
+                own = np.array([e.row != PAPER_ANSWERER_ROW for e in runs])
+                if own.any():
+                    sel = torch.from_numpy(np.flatnonzero(own))
+                    logits, att = self.nav_vqa(tokens[sel], f[sel])
+                    scores[own], attention[own] = logits.numpy(), att.numpy()
         fields, centres = {}, {}
+        shares = self._target_shares(runs, last)
         out = []
-        for e, sc in zip(runs, scores, strict=True):
+        for k, (e, sc, vis) in enumerate(zip(runs, scores, shares, strict=True)):
             q = e.q
             if q["id"] not in fields:
                 fields[q["id"]] = grid.distance_to(question_region(grid, house, q, self.margin))
@@ -372,6 +426,9 @@ class RolloutWorker:
                 goal_distance=distance_at(centres[q["id"]], grid, end[0], end[1]),
                 scores=sc,
                 answer=ds["vocab"]["answers"][q["answer"]],
+                visible=vis,
+                answer_poses=last[k],
+                attention=attention[k],
             )
             if record:
                 ag = agents[e.row]
@@ -382,6 +439,7 @@ class RolloutWorker:
                     "warmup": e.warmup,
                     "hierarchy": ag.hierarchy(e.slot) if hasattr(ag, "hierarchy") else None,
                     "tokens": encode_question(q["question"], qv),
+                    "answer_frames": f[k].to(torch.float16),
                 }
             out.append(ep)
         return out

@@ -41,7 +41,7 @@ def same_run(saved: dict, cfg) -> bool:
 
     A run asked for more epochs (or RL iterations) than it had resumes from where it stopped.
     """
-    length = ("epochs", "iterations")
+    length = ("epochs", "iterations", "rounds")
     now = asdict(cfg)
     return {k: v for k, v in saved.items() if k not in length} == {
         k: v for k, v in now.items() if k not in length

@@ -1,0 +1,201 @@
+"""``eqa train vqa-nav``: an answerer for the frames navigators actually end with.
+
+The paper's VQA learns from the expert's best views only, yet navigators stop near the object
+without looking at it squarely, or short of it. This answerer starts from the run's ``vqa.pt``
+and is fine-tuned on both: the expert's last 5 frames (as before) and the last 5 frames of
+episodes that navigators ran on train questions from T-10, T-30 and T-50 (live rollouts with the
+evaluation's runner). The epoch with the best accuracy on the val questions' navigator frames is
+kept. ``eqa eval nav`` answers with it for every row except ShortestPath+VQA (which keeps the
+paper's VQA), Forward-only and Random included, so that rows differ only by where they went.
+
+The run folder holds ``vqa-nav_last.pt`` (resumable) and ``vqa-nav.pt``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from eqa.data.cache import question_features
+from eqa.data.format import DatasetRecord, load_dataset, question_table
+from eqa.fileio import locked
+from eqa.metrics import answer_metrics, ranks
+from eqa.models.checkpoint import load_answerer, save_checkpoint
+from eqa.models.vqa import predict_answers
+from eqa.parallel import WorkerPool, default_workers
+from eqa.progress import silent
+from eqa.rollout.episodes import HouseJob, RolloutWorker
+from eqa.train.common import Logger, resume, save_last, seed_everything
+
+SPAWNS = ("T10", "T30", "T50")
+BASELINE_ROWS = ("Forward-only", "Random")
+
+
+@dataclass(frozen=True)
+class VQANavConfig:
+    """Fine-tuning the VQA on navigators' frames."""
+
+    preset: str
+    """Name of the preset in eqa/configs/train.toml."""
+    questions: int
+    """Train questions rolled out (each from T-10, T-30 and T-50, by every navigator)."""
+    val_questions: int
+    """Val questions rolled out to choose the epoch."""
+    epochs: int
+    """Passes over the navigators' episodes."""
+    navigators: tuple[str, ...] = ("lstm-q-dagger", "pacman-rl", "Forward-only")
+    """Whose frames: checkpoint names in the run (nav_NAME.pt) or baselines (Forward-only)."""
+    batch: int = 64
+    """Episodes (and as many expert frame stacks) per step."""
+    lr: float = 1e-4
+    """Adam learning rate."""
+    seed: int = 0
+    """Seed of question sampling and batch order."""
+
+
+def rollout_jobs(dataset: DatasetRecord, split: str, n: int, rows: list[str], rng) -> list:
+    """House jobs for ``n`` questions of ``split`` drawn at random, every spawn, every row."""
+    qs = [(h, q["id"]) for h in dataset["splits"][split] for q in dataset["questions"].get(h, [])]
+    pick = sorted(rng.choice(len(qs), size=min(n, len(qs)), replace=False))
+    by_house: dict[str, list[str]] = {}
+    for i in pick:
+        by_house.setdefault(qs[i][0], []).append(qs[i][1])
+    return [HouseJob(h, ids, list(SPAWNS), rows, record=True) for h, ids in by_house.items()]
+
+
+def episode_stacks(pool: WorkerPool, jobs: list, dataset: DatasetRecord) -> dict:
+    """Tokens, answers and answer frames (N, 5, D) of every episode of ``jobs``."""
+    tokens, answers, frames = [], [], []
+    for eps, _ in pool.imap(RolloutWorker.run_house, jobs):
+        for e in eps:
+            tokens.append(torch.as_tensor(e.record["tokens"]))
+            answers.append(e.answer)
+            frames.append(e.record["answer_frames"])
+    if not frames:
+        raise ValueError("no navigation episodes to learn from; the split has no questions")
+    return {
+        "tokens": torch.stack(tokens),
+        "answers": torch.tensor(answers),
+        "frames": torch.stack(frames).float(),
+    }
+
+
+@locked("run_dir", "eqa train vqa-nav")
+def train_vqa_nav(
+    cfg: VQANavConfig, data_dir, run_dir, workers: int | None = None, progress=None
+) -> dict[str, Any]:
+    """Fine-tune ``run_dir/vqa.pt`` on navigators' frames (resumable); returns val metrics."""
+    data_dir, run_dir = Path(data_dir), Path(run_dir)
+    dataset = load_dataset(data_dir)
+    for need, how in ((run_dir / "cnn.pt", "eqa train cnn"), (run_dir / "vqa.pt", "eqa train vqa")):
+        if not need.exists():
+            raise FileNotFoundError(f"{need}: missing; run `{how} --run {run_dir}` first")
+    navs = {}
+    for name in cfg.navigators:
+        if name in BASELINE_ROWS:
+            continue
+        path = run_dir / f"nav_{name}.pt"
+        if not path.exists():
+            raise FileNotFoundError(
+                f"{path}: missing; train that navigator first or leave {name!r} out of "
+                "the preset's navigators"
+            )
+        navs[name] = str(path)
+    feats, ids, enc_key = question_features(data_dir, dataset, run_dir / "cnn.pt", progress)
+    model, vqa_ck = load_answerer(run_dir / "vqa.pt", dataset, feats.shape[-1], kind="vqa")
+    table = question_table(dataset, ids)
+    expert_idx = np.flatnonzero(table["splits"] == "train")
+    e_tokens, e_answers = torch.from_numpy(table["tokens"]), torch.from_numpy(table["answers"])
+    gen = seed_everything(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    rows = list(cfg.navigators)
+    worker = {
+        "data_dir": str(data_dir),
+        "cnn_ckpt": str(run_dir / "cnn.pt"),
+        "vqa_ckpt": str(run_dir / "vqa.pt"),
+        "navigators": navs,
+    }
+    t0 = time.perf_counter()
+    with WorkerPool(workers or default_workers(), RolloutWorker, **worker) as pool:
+        with (progress or silent)("navigators' episodes", 2) as adv:
+            train = episode_stacks(
+                pool, rollout_jobs(dataset, "train", cfg.questions, rows, rng), dataset
+            )
+            adv(1)
+            val = episode_stacks(
+                pool, rollout_jobs(dataset, "val", cfg.val_questions, rows, rng), dataset
+            )
+            adv(1)
+    rollout_s = time.perf_counter() - t0
+
+    def val_accuracy() -> float:
+        scores = predict_answers(model, val["tokens"], val["frames"])
+        return answer_metrics(ranks(scores, val["answers"].numpy()))["accuracy"]
+
+    model.eval()
+    start_acc = val_accuracy()
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    last = run_dir / "vqa-nav_last.pt"
+    epoch0, best_acc, best_state = (
+        0,
+        start_acc,
+        {k: v.clone() for k, v in model.state_dict().items()},
+    )
+    ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"], encoder=enc_key)
+    if ck:
+        epoch0, best_acc, best_state = ck["epoch"], ck["best_acc"], ck["best_state"]
+    log = Logger(run_dir / "tb_vqa-nav")
+    n = len(train["answers"])
+    steps = int(np.ceil(n / cfg.batch))
+    with (progress or silent)("train vqa-nav", (cfg.epochs - epoch0) * steps) as adv:
+        for epoch in range(epoch0, cfg.epochs):
+            model.train()
+            order = torch.randperm(n, generator=gen)
+            for s in range(steps):
+                idx = order[s * cfg.batch : (s + 1) * cfg.batch]
+                ex = torch.from_numpy(
+                    expert_idx[torch.randint(len(expert_idx), (len(idx),), generator=gen).numpy()]
+                )
+                logits, _ = model(train["tokens"][idx], train["frames"][idx])
+                logits_e, _ = model(e_tokens[ex], feats[ex])
+                loss = F.cross_entropy(logits, train["answers"][idx]) + F.cross_entropy(
+                    logits_e, e_answers[ex]
+                )
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                if s % 20 == 0:
+                    log.scalar("losses/answer", loss.item(), epoch * steps + s)
+                adv(1)
+            model.eval()
+            acc = val_accuracy()
+            log.scalar("val/accuracy_on_navigator_frames", acc, epoch + 1)
+            if acc > best_acc:
+                best_acc = acc
+                best_state = {k: v.clone() for k, v in model.state_dict().items()}
+            save_last(
+                last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"],
+                encoder=enc_key, best_acc=best_acc, best_state=best_state,
+            )  # fmt: skip
+    model.load_state_dict(best_state)
+    metrics = {
+        "val_accuracy_before": round(start_acc, 4),
+        "val_accuracy": round(best_acc, 4),
+        "train_episodes": n,
+        "val_episodes": len(val["answers"]),
+        "rollout_seconds": round(rollout_s, 1),
+        "train_seconds": round(time.perf_counter() - t0, 1),
+    }
+    save_checkpoint(
+        run_dir / "vqa-nav.pt", kind="vqa-nav", model=model.state_dict(),
+        config={**vqa_ck["config"], "vqa_nav": cfg.__dict__}, dataset=dataset["fingerprint"],
+        encoder=enc_key, feature_dim=int(feats.shape[-1]), metrics=metrics,
+    )  # fmt: skip
+    log.close()
+    return metrics
