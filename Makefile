@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean browser
 
 # torch 2.13.0 (CPU build, on this machine's disk) goes in first, so that no dependency range
 # pulls a multi-GB CUDA build.
@@ -26,7 +26,15 @@ lint: $(STAMP)
 	$(BIN)/lint-imports
 	$(BIN)/mypy
 
-test: lint
+# The web app's tests drive Debian's chromium with Playwright (Playwright's own browser download
+# cannot work offline): installed from the Debian archive when missing.
+SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
+browser:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	  ($(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq \
+	    --no-install-recommends chromium)
+
+test: lint browser
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -44,3 +44,25 @@ def sim(
         emit_json(r)
     else:
         console.print(r)
+
+
+@app.command()
+def web(
+    operators: int = typer.Option(20, "--operators", min=1, help="Concurrent people."),
+    actions: int = typer.Option(100, "--actions", min=1, max=100, help="Actions per person."),
+    data: str | None = typer.Option(
+        None, "--data", help="Dataset folder (default: the web app's embedded default)."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """Load on `eqa web` over loopback, then SIGKILL half-way: latency, 5xx, lost actions."""
+    from pathlib import Path
+
+    from eqa.cli.web import default_data
+    from eqa.web.load import bench_web
+
+    r = bench_web(Path(data) if data else default_data(), operators, actions)
+    if as_json:
+        emit_json(r)
+    else:
+        console.print(r)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from eqa.cli import bench, dataset, demo, evaluate, houses, sim, train
+from eqa.cli import bench, dataset, demo, evaluate, houses, sim, train, web
 from eqa.cli.common import out_folder
 
 app = typer.Typer(
@@ -21,6 +21,7 @@ app.add_typer(train.app, name="train")
 app.add_typer(evaluate.app, name="eval")
 app.add_typer(bench.app, name="bench")
 app.command(name="demo")(demo.demo)
+app.command(name="web")(web.web)
 
 
 @app.command()

@@ -1,0 +1,1 @@
+"""The web app: tele-operate the agent (HumanNav), record demonstrations, watch agents."""
