@@ -39,7 +39,7 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     assert 0 <= m["history"][0]["label_agreement"] <= 1
     assert load_checkpoint(run / "nav_lstm-q-dagger.pt")["kind"] == "nav:lstm-q-dagger"
     args = ["eval", "nav", "--data", str(tiny), "--ckpt", str(run), "--json"]
-    # Before the navigators' answerer exists every row answers with the paper's VQA.
+    # By default every row answers with the paper's VQA.
     r = runner.invoke(app, [*args, "--workers", "1", "--row", "ShortestPath+VQA"])
     assert r.exit_code == 0, r.output
     paper_vqa = json.loads(r.stdout)
@@ -49,7 +49,7 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     assert r.exit_code == 0, r.output
     m = json.loads(r.stdout)
     assert m["train_episodes"] > 0 and m["val_accuracy"] >= m["val_accuracy_before"]
-    r = runner.invoke(app, [*args, "--workers", "1"])
+    r = runner.invoke(app, [*args, "--workers", "1", "--nav-answerer"])
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)
     assert out["answerers"] == {"ShortestPath+VQA": "vqa.pt", "others": "vqa-nav.pt"}
@@ -62,11 +62,18 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
         for s in SPAWNS:
             assert set(METRICS) <= set(out["rows"][row][s])
     # The expert ends inside the target region and stops; forward-only never stops.
+    # The expert's answer frames end on its best view: "visible" counts at least the object
+    # questions whose best view (rendered at the dataset's size) shows 2% of object pixels.
+    from eqa.data.format import load_dataset
+
+    d = load_dataset(tiny)
+    tq = [q for h in d["splits"]["test"] for q in d["questions"].get(h, [])]
+    shares = np.array([q["target"]["visible_share"] for q in tq if q["target"].get("object")
+                       is not None])  # fmt: skip
     for s in SPAWNS:
-        # The expert's last frames show its object (the best view); "visible" counts them.
         vis = out["rows"]["ShortestPath+VQA"][s]["visible"]
-        if vis is not None and np.isfinite(vis):
-            assert vis == 1.0
+        if len(shares):
+            assert vis >= np.mean(shares >= 0.02) - 1e-9
         assert out["rows"]["ShortestPath+VQA"][s]["d_T"] == 0.0
         assert out["rows"]["ShortestPath+VQA"][s]["stop"] == 1.0
         assert out["rows"]["Forward-only"][s]["stop"] == 0.0

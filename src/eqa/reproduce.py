@@ -2,10 +2,9 @@
 
 Stages, each skipped when its output exists (and each resumable inside, from its own
 checkpoints): dataset -> CNN pretraining -> VQA and blind answerers -> the five imitation
-navigators -> PACMAN RL fine-tuning -> DAgger on LSTM+Q -> the VQA fine-tuned on navigators'
-frames -> the table on the test split. The results folder holds
-``data/`` (unless ``--data`` points elsewhere), ``run/`` (checkpoints, TensorBoard logs),
-``configs.json`` (every stage's config) and ``table.md`` / ``table.json``.
+navigators -> PACMAN RL fine-tuning -> DAgger on LSTM+Q -> the table on the test split. The
+results folder holds ``data/`` (unless ``--data`` points elsewhere), ``run/`` (checkpoints,
+TensorBoard logs), ``configs.json`` (every stage's config) and ``table.md`` / ``table.json``.
 """
 
 from __future__ import annotations
@@ -43,7 +42,6 @@ def reproduce(
     from eqa.train.nav import NavConfig, train_nav
     from eqa.train.rl import RLConfig, train_rl
     from eqa.train.vqa import VQAConfig, train_vqa
-    from eqa.train.vqa_nav import VQANavConfig, train_vqa_nav
 
     if preset not in DATASET_PRESET:
         raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(DATASET_PRESET)}")
@@ -90,10 +88,6 @@ def reproduce(
     configs["dagger"] = asdict(dgcfg)
     stage("dagger", (run / "nav_lstm-q-dagger.pt").exists(),
           lambda: train_dagger(dgcfg, data, run, progress=bar))  # fmt: skip
-    vncfg = make_config(VQANavConfig, preset, "vqa-nav", seed=seed)
-    configs["vqa-nav"] = asdict(vncfg)
-    stage("vqa-nav", (run / "vqa-nav.pt").exists(),
-          lambda: train_vqa_nav(vncfg, data, run, progress=bar))  # fmt: skip
     atomic_write_text(out / "configs.json", json.dumps(configs, indent=1))
     result: dict[str, Any] = {}
 

@@ -85,6 +85,11 @@ def nav(
     out: Path | None = typer.Option(
         None, "--out", callback=out_folder, help="Also write table.md and table.json here."
     ),
+    nav_answerer: bool = typer.Option(
+        False,
+        "--nav-answerer",
+        help="Answer with CKPT/vqa-nav.pt (`eqa train vqa-nav`) for every row but the expert's.",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """The paper's table: navigate from T-10 / T-30 / T-50, then answer from the last 5 frames."""
@@ -92,8 +97,9 @@ def nav(
 
     try:
         result = eval_nav(
-            data, ckpt, split, max_questions, row or None, workers, progress=progress_bar
-        )
+            data, ckpt, split, max_questions, row or None, workers, progress=progress_bar,
+            nav_answerer=nav_answerer,
+        )  # fmt: skip
     except user_errors() as e:
         raise fail(str(e)) from None
     if out is not None:

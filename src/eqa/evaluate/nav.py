@@ -58,7 +58,7 @@ METRICS = ("d_0", "d_T", "d_delta", "d_min", "d_goal_center", "r_T", "r_e", "sto
            "visible", "mean_rank", "accuracy")  # fmt: skip
 CI_METRICS = ("d_T", "d_delta", "visible", "mean_rank", "accuracy")
 HUMAN_DB = "demos.sqlite"
-NAV_ANSWERER = "vqa-nav.pt"  # answers for the navigating rows when the run has it
+NAV_ANSWERER = "vqa-nav.pt"  # answers for the navigating rows with --nav-answerer
 
 # The paper's Table 1 (Das et al. 2018), T-10 / T-30 / T-50; None where it has no entry.
 PAPER: dict[str, dict[str, tuple]] = {
@@ -195,10 +195,13 @@ def eval_nav(
     seed: int = 0,
     progress=None,
     keep_episodes: bool = False,
+    nav_answerer: bool = False,
 ) -> dict[str, Any]:
     """The navigation table for ``split``; see the module docstring.
 
     ``keep_episodes`` adds the :class:`Episode` objects under ``"episodes"`` (not JSON).
+    ``nav_answerer``: every row but ShortestPath+VQA answers with ``ckpt_dir/vqa-nav.pt`` (the
+    VQA fine-tuned on navigators' frames) instead of the paper's ``vqa.pt``.
     """
     ckpt_dir = Path(ckpt_dir) if ckpt_dir is not None else SHIPPED
     dataset = load_dataset(data_dir)
@@ -223,7 +226,12 @@ def eval_nav(
         load_navigator(navs[r], dataset, kinds[r])
     load_answerer(ckpt_dir / "vqa.pt", dataset, answerer_dim(ckpt_dir), kind="vqa")
     nav_vqa = ckpt_dir / NAV_ANSWERER
-    if nav_vqa.exists():
+    if nav_answerer:
+        if not nav_vqa.exists():
+            raise FileNotFoundError(
+                f"{nav_vqa}: missing; train it with `eqa train vqa-nav --run {ckpt_dir}`, or "
+                "leave out --nav-answerer"
+            )
         load_answerer(nav_vqa, dataset, answerer_dim(ckpt_dir), kind="vqa-nav")
     qids = [
         q["id"] for h in sorted(dataset["splits"][split]) for q in dataset["questions"].get(h, [])
@@ -260,9 +268,9 @@ def eval_nav(
         "vqa_ckpt": str(ckpt_dir / "vqa.pt"),
         "navigators": {r: str(p) for r, p in navs.items() if r in run_rows},
         "kinds": kinds,
-        "nav_vqa_ckpt": str(nav_vqa) if nav_vqa.exists() else None,
+        "nav_vqa_ckpt": str(nav_vqa) if nav_answerer else None,
     }
-    if nav_vqa.exists():
+    if nav_answerer:
         notes.append(
             f"answers: {NAV_ANSWERER} (the VQA fine-tuned on navigators' frames) for every row "
             "but ShortestPath+VQA, which answers with the paper's vqa.pt"

@@ -433,13 +433,15 @@ class RolloutWorker:
             if record:
                 ag = agents[e.row]
                 ep.record = {
-                    "frames": torch.stack(e.frames) if e.frames else None,
+                    # numpy, not tensors: a tensor crosses a process boundary as a file
+                    # descriptor, and thousands of episodes exhaust them.
+                    "frames": torch.stack(e.frames).numpy() if e.frames else None,
                     "actions": e.warm_actions + e.actions,
                     "first_prev": e.first_prev,
                     "warmup": e.warmup,
                     "hierarchy": ag.hierarchy(e.slot) if hasattr(ag, "hierarchy") else None,
                     "tokens": encode_question(q["question"], qv),
-                    "answer_frames": f[k].to(torch.float16),
+                    "answer_frames": f[k].numpy().astype(np.float16),
                 }
             out.append(ep)
         return out

@@ -83,7 +83,10 @@ class DaggerWorker(RolloutWorker):
         return self.experts[key]
 
     def run_labelled(self, bundle: dict) -> list[dict]:
-        """Run the bundle's jobs; per episode its frames, actions taken and expert labels."""
+        """Run the bundle's jobs; per episode its frames, actions taken and expert labels.
+
+        Arrays are numpy, pickled by value (tensors would each take a file descriptor).
+        """
         out = []
         for job, (eps, _) in zip(bundle["jobs"], self.run_bundle(bundle), strict=True):
             by_id = {q["id"]: q for q in self.dataset["questions"][job.house]}
@@ -98,10 +101,10 @@ class DaggerWorker(RolloutWorker):
                 taken = np.asarray(rec["actions"], dtype=np.int64)
                 own = taken[rec["warmup"] :]
                 out.append({
-                    "frames": rec["frames"].to(torch.float16),
-                    "prev": torch.from_numpy(np.concatenate([[rec["first_prev"]], taken[:-1]])),
-                    "labels": torch.from_numpy(np.concatenate([taken[: rec["warmup"]], labels])),
-                    "tokens": torch.tensor(rec["tokens"], dtype=torch.long),
+                    "frames": rec["frames"].astype(np.float16),
+                    "prev": np.concatenate([[rec["first_prev"]], taken[:-1]]).astype(np.int64),
+                    "labels": np.concatenate([taken[: rec["warmup"]], labels]).astype(np.int64),
+                    "tokens": np.asarray(rec["tokens"], dtype=np.int64),
                     "stopped": bool(e.stopped),
                     "final_distance": float(e.distances[-1]),
                     "agree": int(((labels == own) & (labels >= 0)).sum()),
@@ -128,6 +131,11 @@ def sample_jobs(
         by_job.setdefault((h, k), []).append(q["id"])
     jobs = [HouseJob(h, ids, [f"T{k}"], [ROW], record=True) for (h, k), ids in by_job.items()]
     return jobs, len(picks)
+
+
+def as_tensors(e: dict) -> dict:
+    """An episode from a worker with its arrays as tensors (what checkpoints may hold)."""
+    return {k: torch.from_numpy(v) if isinstance(v, np.ndarray) else v for k, v in e.items()}
 
 
 def sequence_batch(episodes: list[dict], idx) -> dict[str, torch.Tensor]:
@@ -198,7 +206,9 @@ def train_dagger(
             weights = {ROW: {k: v.detach().clone() for k, v in model.state_dict().items()}}
             n_b = min(pool.workers, len(jobs))
             bundles = [{"weights": weights, "jobs": jobs[w::n_b]} for w in range(n_b)]
-            new = [e for res in pool.imap(DaggerWorker.run_labelled, bundles) for e in res]
+            new = [
+                as_tensors(e) for res in pool.imap(DaggerWorker.run_labelled, bundles) for e in res
+            ]
             steps_rolled += sum(len(e["labels"]) for e in new)
             fin = np.array([e["final_distance"] for e in new])
             stats = {

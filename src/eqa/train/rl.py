@@ -111,7 +111,7 @@ def policy_loss(model, episodes: list[Episode], cfg: RLConfig, baseline: float):
     frames = torch.zeros(len(recs), tmax, d)
     actions = torch.zeros(len(recs), tmax, dtype=torch.long)
     for i, r in enumerate(recs):
-        frames[i, : len(r["actions"])] = r["frames"].float()
+        frames[i, : len(r["actions"])] = torch.from_numpy(r["frames"])
         actions[i, : len(r["actions"])] = torch.tensor(r["actions"])
     tokens = torch.tensor([r["tokens"] for r in recs])
     first_prev = torch.tensor([r["first_prev"] for r in recs])

@@ -5,8 +5,9 @@ without looking at it squarely, or short of it. This answerer starts from the ru
 and is fine-tuned on both: the expert's last 5 frames (as before) and the last 5 frames of
 episodes that navigators ran on train questions from T-10, T-30 and T-50 (live rollouts with the
 evaluation's runner). The epoch with the best accuracy on the val questions' navigator frames is
-kept. ``eqa eval nav`` answers with it for every row except ShortestPath+VQA (which keeps the
-paper's VQA), Forward-only and Random included, so that rows differ only by where they went.
+kept. ``eqa eval nav --nav-answerer`` answers with it for every row except ShortestPath+VQA
+(which keeps the paper's VQA), Forward-only and Random included, so that rows differ only by
+where they went. The default table keeps the paper's protocol (one VQA for every row).
 
 The run folder holds ``vqa-nav_last.pt`` (resumable) and ``vqa-nav.pt``.
 """
@@ -76,7 +77,7 @@ def episode_stacks(pool: WorkerPool, jobs: list, dataset: DatasetRecord) -> dict
         for e in eps:
             tokens.append(torch.as_tensor(e.record["tokens"]))
             answers.append(e.answer)
-            frames.append(e.record["answer_frames"])
+            frames.append(torch.from_numpy(e.record["answer_frames"]))
     if not frames:
         raise ValueError("no navigation episodes to learn from; the split has no questions")
     return {

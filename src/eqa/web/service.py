@@ -34,7 +34,7 @@ from PIL import Image, ImageDraw
 
 from eqa.data.demos import SPAWNS, connect, now, read_demonstrations
 from eqa.data.format import house_path, load_dataset, target_margin
-from eqa.evaluate.nav import HUMAN_DB, LEARNED, NAV_ANSWERER, nav_kind, resolve_checkpoints
+from eqa.evaluate.nav import HUMAN_DB, LEARNED, nav_kind, resolve_checkpoints
 from eqa.house.grid import OccupancyGrid
 from eqa.house.mesh import house_mesh
 from eqa.house.model import House, load_house
@@ -384,12 +384,10 @@ class WatchService:
     def _run(self, job: HouseJob):
         def run():
             if self.worker is None:
-                nav_vqa = self.drive.ckpt_dir / NAV_ANSWERER
                 self.worker = RolloutWorker(
                     self.drive.data_dir, self.drive.ckpt_dir / "cnn.pt",
                     self.drive.ckpt_dir / "vqa.pt", {r: str(p) for r, p in self.navs.items()},
                     {r: nav_kind(r) for r in self.navs if r in LEARNED},
-                    str(nav_vqa) if nav_vqa.exists() else None,
                 )  # fmt: skip
             eps, _ = self.worker.run_house(job)
             return eps
