@@ -127,3 +127,14 @@ class Logger:
         if self.tb is not None:
             self.tb.close()
         self.text.close()
+
+
+def require_in_run(run_dir: Path, *needs: tuple[str, str]) -> None:
+    """Refuse to start before earlier stages: each (file in ``run_dir``, command that makes it).
+
+    Raises:
+        FileNotFoundError: naming the first missing file and the command to run.
+    """
+    for name, how in needs:
+        if not (run_dir / name).exists():
+            raise FileNotFoundError(f"{run_dir / name}: missing; run `{how} --run {run_dir}` first")

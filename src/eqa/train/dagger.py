@@ -36,7 +36,7 @@ from eqa.models.nav import START
 from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
 from eqa.rollout.episodes import HouseJob, RolloutWorker
-from eqa.train.common import Logger, resume, save_last, seed_everything
+from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 from eqa.train.nav import PathData, nav_loss
 
 ROW = "LSTM+Q-DAgger"
@@ -166,10 +166,12 @@ def train_dagger(
     data_dir, run_dir = Path(data_dir), Path(run_dir)
     dataset = load_dataset(data_dir)
     il = run_dir / "nav_lstm-q.pt"
-    for need, how in ((run_dir / "cnn.pt", "eqa train cnn"), (run_dir / "vqa.pt", "eqa train vqa"),
-                      (il, "eqa train nav --model lstm-q")):  # fmt: skip
-        if not need.exists():
-            raise FileNotFoundError(f"{need}: missing; run `{how} --run {run_dir}` first")
+    require_in_run(
+        run_dir,
+        ("cnn.pt", "eqa train cnn"),
+        ("vqa.pt", "eqa train vqa"),
+        ("nav_lstm-q.pt", "eqa train nav --model lstm-q"),
+    )
     model, il_ck = load_navigator(il, dataset, kind="lstm-q")
     feats, ids, enc_key = path_features(data_dir, run_dir / "cnn.pt", progress)
     if enc_key != il_ck["encoder"]:

@@ -33,7 +33,7 @@ from eqa.models.nav import Hierarchy, pacman_logprobs
 from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
 from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker
-from eqa.train.common import Logger, resume, save_last, seed_everything
+from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 
 LEVELS = (10, 20, 30, 40, 50)
 ROW = "PACMAN-RL+Q"
@@ -169,10 +169,12 @@ def train_rl(
     data_dir, run_dir = Path(data_dir), Path(run_dir)
     dataset = load_dataset(data_dir)
     il = run_dir / "nav_pacman.pt"
-    for need, how in ((run_dir / "cnn.pt", "eqa train cnn"), (run_dir / "vqa.pt", "eqa train vqa"),
-                      (il, "eqa train nav --model pacman")):  # fmt: skip
-        if not need.exists():
-            raise FileNotFoundError(f"{need}: missing; run `{how} --run {run_dir}` first")
+    require_in_run(
+        run_dir,
+        ("cnn.pt", "eqa train cnn"),
+        ("vqa.pt", "eqa train vqa"),
+        ("nav_pacman.pt", "eqa train nav --model pacman"),
+    )
     model, il_ck = load_navigator(il, dataset, kind="pacman")
     # Check the encoder and the answerer here, not first in the workers.
     cnn = load_encoder(run_dir / "cnn.pt")[1]

@@ -32,7 +32,7 @@ from eqa.models.vqa import predict_answers
 from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
 from eqa.rollout.episodes import HouseJob, RolloutWorker
-from eqa.train.common import Logger, resume, save_last, seed_everything
+from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 
 SPAWNS = ("T10", "T30", "T50")
 BASELINE_ROWS = ("Forward-only", "Random")
@@ -94,9 +94,7 @@ def train_vqa_nav(
     """Fine-tune ``run_dir/vqa.pt`` on navigators' frames (resumable); returns val metrics."""
     data_dir, run_dir = Path(data_dir), Path(run_dir)
     dataset = load_dataset(data_dir)
-    for need, how in ((run_dir / "cnn.pt", "eqa train cnn"), (run_dir / "vqa.pt", "eqa train vqa")):
-        if not need.exists():
-            raise FileNotFoundError(f"{need}: missing; run `{how} --run {run_dir}` first")
+    require_in_run(run_dir, ("cnn.pt", "eqa train cnn"), ("vqa.pt", "eqa train vqa"))
     navs = {}
     for name in cfg.navigators:
         if name in BASELINE_ROWS:
