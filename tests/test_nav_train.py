@@ -49,6 +49,10 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     assert r.exit_code == 0, r.output
     m = json.loads(r.stdout)
     assert m["train_episodes"] > 0 and m["val_accuracy"] >= m["val_accuracy_before"]
+    # Having vqa-nav.pt in the run does not change the default: the paper's VQA answers.
+    r = runner.invoke(app, [*args, "--workers", "1", "--row", "ShortestPath+VQA"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["answerers"]["others"] == "vqa.pt"
     r = runner.invoke(app, [*args, "--workers", "1", "--nav-answerer"])
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)

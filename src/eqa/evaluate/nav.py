@@ -255,7 +255,8 @@ def eval_nav(
         qs = [q["id"] for q in dataset["questions"].get(hid, []) if q["id"] in chosen]
         if qs and run_rows:
             jobs.append(HouseJob(hid, qs, list(SPAWNS), run_rows, seed=seed))
-        for job, by_key in human_jobs(hid, [d for d in demos if d.question in set(qs)]):
+        here = set(qs)
+        for job, by_key in human_jobs(hid, [d for d in demos if d.question in here]):
             human[len(jobs)] = by_key
             jobs.append(job)
     episodes: list[Episode] = []
@@ -295,7 +296,8 @@ def eval_nav(
     seconds = time.perf_counter() - t0
     out = aggregate(episodes, types)
     truth = {q["id"]: q["answer"] for qs in dataset["questions"].values() for q in qs}
-    for sp, cell in out["rows"].get("HumanNav", {}).items():
+    human_cells = out["rows"].get("HumanNav", {})
+    for sp, cell in human_cells.items():
         eps = [e for e in episodes if e.row == "HumanNav" and e.spawn == sp]
         cell["n"] = len(eps)
         cell["operators"] = len({e.record["operator"] for e in eps})
@@ -307,14 +309,13 @@ def eval_nav(
             else float("nan")
         )
         cell["human_answered"] = len(answered)
-    if "HumanNav" in out["rows"]:
-        cells = out["rows"]["HumanNav"]
+    if human_cells:
         notes.append(
             "HumanNav: "
             + "; ".join(
                 f"{sp}: {c['n']} episodes by {c['operators']} operators, their own answers "
                 f"{format_cell(c['human_accuracy'], True)} right"
-                for sp, c in cells.items()
+                for sp, c in human_cells.items()
             )
         )
     for cells in out["rows"].values():
@@ -331,7 +332,7 @@ def eval_nav(
         checkpoints=str(ckpt_dir),
         answerers={
             "ShortestPath+VQA": "vqa.pt",
-            "others": NAV_ANSWERER if nav_vqa.exists() else "vqa.pt",
+            "others": NAV_ANSWERER if nav_answerer else "vqa.pt",
         },  # fmt: skip
         notes=notes,
         seconds=round(seconds, 1),
