@@ -109,6 +109,22 @@ def test_episodes_are_balanced_and_never_twice_the_same_to_one_operator(client):
     assert (bob["question_id"], bob["spawn"]) != (cid["question_id"], cid["spawn"])
 
 
+def test_the_viewer_replays_a_recorded_episode_from_its_own_spawn(client):
+    c, drive = client
+    ep = c.post("/api/episodes", json={"operator": "ann", "split": "test"}).json()
+    auth = {"Authorization": f"Bearer {ep['token']}"}
+    for a in ("forward", "left", "stop"):
+        c.post(f"/api/episodes/{ep['episode_id']}/act", headers=auth, json={"action": a})
+    listed = c.get("/api/humans", params={"question": ep["question_id"]}).json()
+    assert [(e["episode"], e["test"]) for e in listed] == [(ep["episode_id"], True)]
+    q = {"question": ep["question_id"], "row": "HumanNav", "episode": ep["episode_id"]}
+    w = c.get("/api/watch", params={**q, "spawn": ep["spawn"]})
+    assert w.status_code == 200, w.text
+    assert w.json()["actions"] == ["forward", "left", "stop"] and w.json()["operator"] == "ann"
+    other = next(sp for sp in ("T10", "T30", "T50") if sp != ep["spawn"])
+    assert c.get("/api/watch", params={**q, "spawn": other}).status_code == 404
+
+
 def test_eval_counts_people_but_not_tests(data, tiny_run):
     from eqa.evaluate.nav import eval_nav
 

@@ -73,6 +73,7 @@ class Demonstration:
     spawn: str
     actions: list[int]
     answer: str | None  # the person's own answer (None: not given, or a version 1 file)
+    test: bool = False  # recorded by the test suite
 
 
 def connect(path, create: bool = True) -> sqlite3.Connection:
@@ -151,10 +152,11 @@ def parse_demo_rows(rows: list, source: str) -> dict[tuple[str, str], list[int]]
     return out
 
 
-def read_demonstrations(path) -> list[Demonstration]:
-    """The finished, non-test episodes of a demonstrations file (either schema version).
+def read_demonstrations(path, include_tests: bool = False) -> list[Demonstration]:
+    """The finished episodes of a demonstrations file (either schema version).
 
-    An episode is finished when it ended (stop, or the action limit). A missing file holds none.
+    An episode is finished when it ended (stop, or the action limit). Those the test suite
+    recorded are left out unless ``include_tests``. A missing file holds none.
 
     Raises:
         DemosFormatError: for a file that is not such a database, or a bad row.
@@ -173,14 +175,16 @@ def read_demonstrations(path) -> list[Demonstration]:
                     for k, ((q, s), a) in enumerate(parse_demo_rows(rows, str(path)).items())
                 ]
             eps = db.execute(
-                "SELECT id, operator, question, spawn, answer FROM episodes "
-                "WHERE ended IS NOT NULL AND test = 0 ORDER BY started, id"
+                "SELECT id, operator, question, spawn, answer, test FROM episodes "
+                "WHERE ended IS NOT NULL AND (test = 0 OR ?) ORDER BY started, id",
+                (int(include_tests),),
             ).fetchall()
             acts: dict[str, list[int]] = {}
             for ep, step, a in db.execute(
                 "SELECT a.episode, a.step, a.action FROM actions a JOIN episodes e "
-                "ON a.episode = e.id WHERE e.ended IS NOT NULL AND e.test = 0 "
-                "ORDER BY a.episode, a.step"
+                "ON a.episode = e.id WHERE e.ended IS NOT NULL AND (e.test = 0 OR ?) "
+                "ORDER BY a.episode, a.step",
+                (int(include_tests),),
             ):
                 lst = acts.setdefault(ep, [])
                 if step != len(lst) or not 0 <= a <= 3:
@@ -193,10 +197,10 @@ def read_demonstrations(path) -> list[Demonstration]:
             f"{path}: not a database of demonstrations ({e}); move it away to evaluate without it"
         ) from None
     out = []
-    for ep, operator, q, spawn, answer in eps:
+    for ep, operator, q, spawn, answer, test in eps:
         if spawn not in SPAWNS:
             raise DemosFormatError(f"{path}: episode {ep}: spawn {spawn!r} is not a T-k spawn")
-        out.append(Demonstration(ep, operator, q, spawn, acts.get(ep, []), answer))
+        out.append(Demonstration(ep, operator, q, spawn, acts.get(ep, []), answer, bool(test)))
     return out
 
 

@@ -412,18 +412,19 @@ class WatchService:
         replays = {}
         operator = None
         if row == "HumanNav":
-            demos = {x.episode: x for x in read_demonstrations(d.db_path)} if episode else {}
-            if episode is None or episode not in demos:
-                found = [
-                    e for e in self.human_episodes(qid) if e["spawn"] == spawn and not e["test"]
-                ]
-                if episode is None and found:
-                    episode = found[0]["episode"]
-                    demos = {x.episode: x for x in read_demonstrations(d.db_path)}
-            if episode is None or episode not in demos or demos[episode].question != qid:
+            # Any finished episode of this question and spawn; by default the first that is
+            # not a test's (the viewer lists test episodes too, marked).
+            demos = [
+                x for x in read_demonstrations(d.db_path, include_tests=True)
+                if x.question == qid and x.spawn == spawn
+            ]  # fmt: skip
+            demo = next(
+                (x for x in demos if (x.episode == episode if episode else not x.test)), None
+            )
+            if demo is None:
                 raise EpisodeError(404, "no such finished human episode for this question")
-            replays[(qid, spawn, "HumanNav")] = demos[episode].actions
-            operator = demos[episode].operator
+            episode, operator = demo.episode, demo.operator
+            replays[(qid, spawn, "HumanNav")] = demo.actions
         job = HouseJob(q["house"], [qid], [spawn], [row], replays=replays)
         (e,) = self._run(job)
         house = d.houses.get(q["house"])[0]
