@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from eqa.expert.planner import SearchTree, backward_search
+from eqa.expert.planner import backward_search
 from eqa.params import AGENT
 from eqa.sim.agent import (
     FORWARD,
@@ -41,14 +41,12 @@ MERGE_CELL = 0.1  # the backward search's merged cell (its default)
 class ExpertPolicy:
     """Shortest-path actions towards one target view, from any pose (see the module docstring)."""
 
-    def __init__(
-        self, collider: Collider, view, reach: float = REACH, tree: SearchTree | None = None
-    ):
+    def __init__(self, collider: Collider, view, reach: float = REACH):
         """``view``: the target pose [x, y, heading index] (a dataset question's target pose)."""
         self.collider = collider
         self.view = (float(view[0]), float(view[1]), int(view[2]) % N_HEADINGS)
         self.reach = reach
-        self.tree = tree or backward_search(collider, Pose(*self.view), MERGE_CELL)
+        self.tree = backward_search(collider, Pose(*self.view), MERGE_CELL)
         keys = self._keys(self.tree.x, self.tree.y, self.tree.heading)
         self.order = np.argsort(keys, kind="stable")
         self.sorted = keys[self.order]

@@ -159,6 +159,11 @@ def hash_id(qid: str, spawn) -> int:
     return zlib.crc32(f"{qid}|{spawn}".encode())
 
 
+def pose_key(p) -> tuple[float, float, int]:
+    """A pose [x, y, heading] as a cache key (position rounded to 0.1 mm)."""
+    return round(p[0], 4), round(p[1], 4), int(p[2]) % N_HEADINGS
+
+
 class FeatureCache:
     """Features of rendered views of one house, keyed by pose (rounded to 0.1 mm)."""
 
@@ -170,7 +175,7 @@ class FeatureCache:
 
     def __call__(self, poses: list) -> torch.Tensor:
         """Features (len(poses), D) of the views from ``poses`` ([x, y, heading])."""
-        keys = [(round(p[0], 4), round(p[1], 4), int(p[2]) % N_HEADINGS) for p in poses]
+        keys = [pose_key(p) for p in poses]
         missing = list(dict.fromkeys(k for k in keys if k not in self.cache))
         if missing:
             imgs = np.stack(
@@ -366,11 +371,12 @@ class RolloutWorker:
                 out.append(float("nan"))
                 continue
             best = 0.0
-            for x, y, h in poses:
-                key = (round(x, 4), round(y, 4), int(h) % N_HEADINGS)
+            for pose in poses:
+                key = pose_key(pose)
                 if key not in shares:
+                    x, y, h = key
                     inst = self.renderer.render(
-                        x, y, key[2] * 2 * math.pi / N_HEADINGS, depth=False
+                        x, y, h * 2 * math.pi / N_HEADINGS, depth=False
                     ).instance
                     ids, counts = np.unique(inst, return_counts=True)
                     shares[key] = np.stack([ids, counts / inst.size])

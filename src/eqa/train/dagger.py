@@ -113,9 +113,7 @@ class DaggerWorker(RolloutWorker):
         return out
 
 
-def sample_jobs(
-    dataset: DatasetRecord, n: int, rng: np.random.Generator
-) -> tuple[list[HouseJob], int]:
+def sample_jobs(dataset: DatasetRecord, n: int, rng: np.random.Generator) -> list[HouseJob]:
     """``n`` train questions, each from one T-k (k in SPAWNS, at most its path's length)."""
     pool = [
         (h, q) for h in dataset["splits"]["train"] for q in dataset["questions"].get(h, [])
@@ -129,8 +127,7 @@ def sample_jobs(
         h, q = pool[i]
         k = int(rng.choice([s for s in SPAWNS if s <= len(q["expert"]["actions"])]))
         by_job.setdefault((h, k), []).append(q["id"])
-    jobs = [HouseJob(h, ids, [f"T{k}"], [ROW], record=True) for (h, k), ids in by_job.items()]
-    return jobs, len(picks)
+    return [HouseJob(h, ids, [f"T{k}"], [ROW], record=True) for (h, k), ids in by_job.items()]
 
 
 def as_tensors(e: dict) -> dict:
@@ -177,6 +174,7 @@ def train_dagger(
     if enc_key != il_ck["encoder"]:
         raise ValueError(f"{il}: trained on another encoder than {run_dir / 'cnn.pt'}; retrain it")
     expert = PathData(dataset, feats, ids, "train")
+    lo, hi = il_ck["config"]["min_window"], il_ck["config"]["max_window"]  # as imitation had them
     gen = seed_everything(cfg.seed)
     opt = torch.optim.Adamax(model.parameters(), lr=cfg.lr)
     rng = np.random.default_rng(cfg.seed)
@@ -204,7 +202,7 @@ def train_dagger(
         (progress or silent)("DAgger rounds", cfg.rounds - round0) as adv,
     ):
         for rnd in range(round0, cfg.rounds):
-            jobs, n = sample_jobs(dataset, cfg.questions, rng)
+            jobs = sample_jobs(dataset, cfg.questions, rng)
             weights = {ROW: {k: v.detach().clone() for k, v in model.state_dict().items()}}
             n_b = min(pool.workers, len(jobs))
             bundles = [{"weights": weights, "jobs": jobs[w::n_b]} for w in range(n_b)]
@@ -233,7 +231,7 @@ def train_dagger(
                         cfg.stop_weight,
                     )  # fmt: skip
                     idx = torch.randint(len(expert), (cfg.batch,), generator=gen)
-                    windows = torch.randint(15, 61, (cfg.batch,), generator=gen)
+                    windows = torch.randint(lo, hi + 1, (cfg.batch,), generator=gen)
                     loss_e, _ = nav_loss(
                         model, "lstm-q", expert.batch(idx, windows), cfg.stop_weight
                     )
