@@ -7,12 +7,14 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test lint bench clean browser
 
 # torch 2.13.0 (CPU build, on this machine's disk) goes in first, so that no dependency range
-# pulls a multi-GB CUDA build.
+# pulls a multi-GB CUDA build. An editable install does not carry the wheel's start-up hook that
+# registers eqa/EmbodiedQA-v0 with Gymnasium (setup.py), so it is copied into site-packages.
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	cp src/eqa-gymnasium.pth "$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))')/"
 	touch $(STAMP)
 
 demo: $(STAMP)

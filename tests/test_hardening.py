@@ -22,6 +22,7 @@ from typer.testing import CliRunner
 from eqa.cli.main import app
 from eqa.data.demos import DemosFormatError, parse_demo_rows
 from eqa.data.format import DatasetFormatError, load_dataset, validate_dataset
+from eqa.env import EmbodiedQAEnv
 from eqa.evaluate.nav import human_replays
 from eqa.fileio import FolderInUse, atomic_path, atomic_write_text, folder_lock
 from eqa.house.generate import generate_house
@@ -29,7 +30,6 @@ from eqa.house.grid import OccupancyGrid
 from eqa.house.mesh import house_mesh
 from eqa.house.model import HouseFormatError, house_from_dict, load_house, save_house
 from eqa.models.checkpoint import SHIPPED, CheckpointError, load_checkpoint
-from eqa.sim.env import EmbodiedQAEnv
 from eqa.sim.render import Renderer
 
 runner = CliRunner()
@@ -196,7 +196,7 @@ def test_two_envs_stepped_alternately_see_what_each_sees_alone():
         return frames
 
     actions = [0, 1, 0, 2, 0]
-    kw = {"n_houses": 2, "size": 32, "depth": False, "semantic": False}
+    kw = {"n_houses": 2, "size": 32}
     alone = [run(EmbodiedQAEnv(house_seed=s, **kw), s, actions) for s in (0, 1)]
     e0, e1 = EmbodiedQAEnv(house_seed=0, **kw), EmbodiedQAEnv(house_seed=1, **kw)
     f0, f1 = [e0.reset(seed=0)[0]["rgb"]], [e1.reset(seed=1)[0]["rgb"]]
@@ -428,7 +428,7 @@ def test_dataset_show_of_an_unknown_question(tiny, tmp_path):
 
 
 def test_env_refuses_what_gymnasium_would_not_accept():
-    env = EmbodiedQAEnv(n_houses=1, size=16, depth=False, semantic=False)
+    env = EmbodiedQAEnv(n_houses=1, size=16)
     env.reset(seed=0)
     for bad in (1.7, "2", True, 4, -1, None):
         with pytest.raises(ValueError, match="not in Discrete"):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from eqa.env import ENV_ID, EmbodiedQAEnv
 from eqa.house.catalog import COLORS, SEMANTIC_ID
 from eqa.house.generate import generate_house
 from eqa.house.mesh import house_mesh
@@ -22,7 +23,6 @@ from eqa.sim.agent import (
     Pose,
     step_pose,
 )
-from eqa.sim.env import ENV_ID, EmbodiedQAEnv
 from eqa.sim.render import FAR, Renderer, RendererUnavailable
 
 GREY = (128, 128, 128)
@@ -121,7 +121,7 @@ def test_nothing_hit_is_sky_at_far_depth(renderer):
 
 
 def test_forty_left_turns_return_the_same_image():
-    env = EmbodiedQAEnv(n_houses=1, size=48)
+    env = EmbodiedQAEnv(n_houses=1, size=48, sensors=("rgb", "semantic"))
     obs, _ = env.reset(seed=3)
     for _ in range(N_HEADINGS):
         obs2, *_ = env.step(TURN_LEFT)
@@ -151,15 +151,15 @@ def test_forward_into_furniture_is_refused():
 
 
 def test_env_passes_gymnasium_checker():
-    env = EmbodiedQAEnv(n_houses=2, size=32)
+    env = EmbodiedQAEnv(n_houses=2, size=32, sensors=("rgb", "depth", "semantic"))
     check_env(env, skip_render_check=True)
     env.close()
 
 
 def test_env_is_registered_and_episode_contract():
-    env = gym.make(ENV_ID, n_houses=2, size=32, max_actions=7)
+    env = gym.make(ENV_ID, n_houses=2, size=32, max_actions=7, sensors=("rgb", "depth", "semantic"))
     obs, info = env.reset(seed=5)
-    assert set(obs) == {"rgb", "depth", "semantic", "question"}
+    assert set(obs) == {"rgb", "depth", "semantic", "question", "question_length"}
     assert obs["rgb"].shape == (32, 32, 3) and obs["depth"].shape == (32, 32, 1)
     assert {"pose", "room", "collision", "distance", "house"} <= set(info)
     assert info["distance"] is None or info["distance"] >= 0
@@ -189,19 +189,19 @@ def test_reset_seed_determinism_and_options():
         options={"house": 1, "start": (x, y, 10), "target_object": obj.id, "question": [1, 5, 9, 2]}
     )
     assert info["house"] == h.id and info["heading"] == 10 and info["target_object"] == obj.id
-    assert o["question"][:5].tolist() == [1, 5, 9, 2, 0]
+    assert o["question"][:5].tolist() == [1, 5, 9, 2, 0] and o["question_length"] == 4
     with pytest.raises(ValueError, match="not a free position"):
         env.reset(options={"house": 1, "start": (-50.0, -50.0, 0)})
     env.close()
 
 
-def test_shaping_reward_is_the_distance_decrease():
+def test_reward_is_the_papers_shaping_minus_a_step_cost():
     env = EmbodiedQAEnv(n_houses=1, size=32)
     _, info = env.reset(seed=1)
     d0 = info["distance"]
+    assert d0 is not None and np.isfinite(d0)
     _, r, *_, info = env.step(FORWARD)
-    if d0 is not None and np.isfinite(d0):
-        assert r == pytest.approx(d0 - info["distance"])
+    assert r == pytest.approx(0.1 * (d0 - info["distance"]) - 0.005)
     env.close()
 
 
@@ -220,7 +220,7 @@ def test_pickle_and_vector_env():
     assert obs["rgb"].shape == (2, 24, 24, 3)
     for _ in range(3):
         obs, rew, term, trunc, infos = vec.step(np.array([FORWARD, TURN_LEFT]))
-    assert obs["semantic"].shape == (2, 24, 24, 3)
+    assert obs["question"].shape == (2, 24)
     vec.close()
 
 

@@ -145,9 +145,9 @@ def bench_sim(
     miniworld: bool = True,
 ) -> dict[str, Any]:
     """Frames per second of RGB + depth + semantic rendering, beside MiniWorld's, and memory."""
+    from eqa.env import EmbodiedQAEnv
     from eqa.house.generate import generate_house
     from eqa.house.mesh import house_mesh
-    from eqa.sim.env import EmbodiedQAEnv
     from eqa.sim.render import Renderer
 
     rng = np.random.default_rng(seed)
@@ -165,7 +165,7 @@ def bench_sim(
                 for p in ps:
                     r.render(*p)
                 elapsed += time.perf_counter() - t
-        env = EmbodiedQAEnv(houses=houses, size=size)
+        env = EmbodiedQAEnv(houses=houses, size=size, sensors=("rgb", "depth", "semantic"))
         env.reset(seed=seed)
         actions = rng.integers(0, 3, size=frames * n_houses)
         t = time.perf_counter()

@@ -22,6 +22,7 @@ from eqa.data.build import build_dataset
 from eqa.data.cache import question_features
 from eqa.data.config import load_config
 from eqa.data.format import house_path, load_dataset, question_table
+from eqa.env import EmbodiedQAEnv
 from eqa.evaluate.animate import episode_animation
 from eqa.evaluate.nav import eval_nav
 from eqa.fileio import atomic_path
@@ -33,7 +34,6 @@ from eqa.house.topdown import save_map
 from eqa.models.checkpoint import SHIPPED, load_answerer
 from eqa.models.vqa import predict_answers
 from eqa.progress import silent
-from eqa.sim.env import EmbodiedQAEnv
 from eqa.sim.views import save_triple
 
 
