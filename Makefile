@@ -36,7 +36,14 @@ browser:
 	  ($(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq \
 	    --no-install-recommends chromium)
 
-test: lint browser
+# The Khronos glTF-Validator (npm) checks the house GLB in the tests, where node is installed.
+VALIDATOR := $(VENV)/node/node_modules/gltf-validator
+$(VALIDATOR):
+	@if command -v npm >/dev/null 2>&1; then \
+	  mkdir -p $(VENV)/node && npm install --prefix $(VENV)/node --no-audit --no-fund --silent gltf-validator; \
+	else echo "npm not found: the glTF validator test will be skipped"; fi
+
+test: lint browser $(VALIDATOR)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

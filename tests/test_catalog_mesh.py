@@ -1,4 +1,11 @@
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
 import numpy as np
+import pytest
 import trimesh
 
 from eqa.house.catalog import (
@@ -11,8 +18,10 @@ from eqa.house.catalog import (
     SEMANTIC_ID,
 )
 from eqa.house.generate import generate_house
-from eqa.house.mesh import PRIMITIVES, export_glb, house_mesh, primitive
+from eqa.house.gltf import export_glb, read_glb_json
+from eqa.house.mesh import PRIMITIVES, house_mesh, primitive
 
+ROOT = Path(__file__).resolve().parents[1]
 PLACEMENTS = {"wall", "corner", "middle", "beside", "on", "above"}
 
 
@@ -71,14 +80,54 @@ def test_mesh_ids_match_the_house():
     assert np.all((cross * m.normals.reshape(-1, 3, 3).mean(axis=1)).sum(axis=1) > 0)
 
 
-def test_glb_export_opens_with_colours_and_ids(tmp_path):
+def test_glb_has_a_named_node_per_object_with_extras_and_an_id_table(tmp_path):
     h = generate_house(3, 2)
     out = tmp_path / "h.glb"
     n = export_glb(h, out)
     scene = trimesh.load(out)
-    (geom,) = scene.geometry.values()
-    assert len(geom.faces) == n
-    assert {"_INSTANCE", "_CATEGORY", "_ROOM"} <= set(geom.vertex_attributes)
-    assert geom.visual.vertex_colors.shape == (3 * n, 4)
-    ids = np.unique(geom.vertex_attributes["_INSTANCE"]).astype(int)
-    assert set(ids) == {0} | {o.id + 1 for o in h.objects}
+    assert sum(len(g.faces) for g in scene.geometry.values()) == n
+    edges = scene.graph.transforms.edge_data
+    by_name = {child: data.get("metadata", {}) for (_, child), data in edges.items()}
+    for o in h.objects:
+        extras = by_name[f"{o.category}_{o.id}"]
+        assert extras["category"] == o.category and extras["color"] == o.color
+        assert extras["room"] == h.rooms[o.room].type and extras["instance"] == o.id + 1
+        geom = scene.geometry[f"{o.category}_{o.id}"]
+        assert set(np.unique(geom.vertex_attributes["_INSTANCE"])) == {o.id + 1}
+        assert set(np.unique(geom.vertex_attributes["_CATEGORY"])) == {SEMANTIC_ID[o.category]}
+    assert {f"room_{r.id}_{r.type}" for r in h.rooms} <= set(by_name)
+    table = scene.metadata["eqa"]
+    assert table["categories"][str(SEMANTIC_ID["wall"])] == "wall"
+    assert (
+        table["instances"][str(h.objects[0].id + 1)] == f"{h.objects[0].category}_{h.objects[0].id}"
+    )
+    # Unlit, non-metallic material (three.js and others render it as the simulator does).
+    gltf = read_glb_json(out.read_bytes())
+    (mat,) = gltf["materials"]
+    assert (
+        "KHR_materials_unlit" in mat["extensions"]
+        and "KHR_materials_unlit" in gltf["extensionsUsed"]
+    )
+    assert mat["pbrMetallicRoughness"]["metallicFactor"] == 0
+    # y up: the floor's normals point along +y.
+    floor = scene.geometry[f"room_{h.rooms[0].id}_{h.rooms[0].type}"]
+    cat = floor.vertex_attributes["_CATEGORY"].ravel()
+    assert np.allclose(floor.vertex_normals[cat == SEMANTIC_ID["floor"]], [0, 1, 0], atol=1e-5)
+
+
+def test_glb_passes_the_khronos_validator(tmp_path):
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (CI has it; `apt-get install nodejs`)")
+    modules = ROOT / ".venv" / "node" / "node_modules"
+    assert (modules / "gltf-validator").is_dir(), "run `make test`: it installs gltf-validator"
+    for colors in ("lit", "instance"):
+        out = tmp_path / f"{colors}.glb"
+        export_glb(generate_house(4, 1), out, ceiling=True, colors=colors)
+        run = subprocess.run(
+            [node, str(ROOT / "tests" / "validate_gltf.js"), str(out)],
+            capture_output=True, text=True, env={**os.environ, "NODE_PATH": str(modules)},
+        )  # fmt: skip
+        assert run.returncode == 0, run.stderr
+        issues = json.loads(run.stdout)["issues"]
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"][:5]

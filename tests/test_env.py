@@ -1,5 +1,6 @@
 """The episode env: a dataset's questions and spawns, the answer step, the field's tools on it."""
 
+import shutil
 import subprocess
 import sys
 import warnings
@@ -167,9 +168,13 @@ def test_gym_make_needs_no_import_of_eqa():
 
 
 def test_the_wheel_ships_the_gymnasium_hook(tmp_path):
+    tree = tmp_path / "tree"  # a copy: building writes build/ and egg-info beside the sources
+    shutil.copytree(ROOT / "src", tree / "src", ignore=shutil.ignore_patterns("*.egg-info"))
+    for f in ("pyproject.toml", "setup.py", "README.md"):
+        shutil.copy(ROOT / f, tree / f)
     out = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-         "-w", str(tmp_path), str(ROOT)],
+         "-w", str(tmp_path), str(tree)],
         capture_output=True, text=True,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr

@@ -27,7 +27,7 @@ from eqa.evaluate.animate import episode_animation
 from eqa.evaluate.nav import eval_nav
 from eqa.fileio import atomic_path
 from eqa.house.generate import house_filename, write_houses
-from eqa.house.mesh import export_glb
+from eqa.house.gltf import export_glb
 from eqa.house.model import House, load_house
 from eqa.house.stats import house_stats
 from eqa.house.topdown import save_map
@@ -61,7 +61,7 @@ def random_walk(out: Path, house: House, steps: int = 60, seed: int = 0, progres
     """A forward-biased random walk in ``house``; writes walk.gif, view.png and walk_map.png."""
     import imageio.v3 as iio
 
-    env = EmbodiedQAEnv(houses=[house], size=224)
+    env = EmbodiedQAEnv(houses=[house], size=224, sensors=("rgb", "depth", "semantic"))
     try:
         obs, info = env.reset(seed=seed)
         rng = np.random.default_rng(seed)

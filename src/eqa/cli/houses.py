@@ -128,7 +128,7 @@ def export(
     ceiling: bool = typer.Option(False, "--ceiling", help="Include ceilings (hide the inside)."),
 ) -> None:
     """Export the house mesh as binary glTF with vertex colours and semantic ids."""
-    from eqa.house.mesh import export_glb
+    from eqa.house.gltf import export_glb
 
     house = _load(file)
     n = export_glb(house, out, ceiling=ceiling)

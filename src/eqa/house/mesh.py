@@ -1,4 +1,4 @@
-"""House -> one triangle mesh with per-vertex colour, normal and semantic ids; glTF export.
+"""House -> one triangle mesh with per-vertex colour, normal and semantic ids.
 
 The mesh is a flat triangle list (no index buffer; three vertices per triangle) so that every
 face carries its own normal and ids: this is what the renderer uploads as one vertex buffer.
@@ -11,13 +11,11 @@ Semantic ids per vertex:
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
 
-from eqa.fileio import atomic_write_bytes
 from eqa.house.catalog import (
     CATEGORY,
     CEILING_RGB,
@@ -30,6 +28,8 @@ from eqa.house.model import House, HouseObject
 from eqa.house.walls import wall_pieces
 
 SEGMENTS = 12  # around cylinders, cones and spheres
+LIGHT_DIR = np.array([0.35, 0.55, 0.76])  # towards the light, world frame
+AMBIENT, DIFFUSE = 0.58, 0.42
 
 
 @dataclass
@@ -270,33 +270,12 @@ def house_mesh(house: House, ceiling: bool = True) -> Mesh:
     return b.build()
 
 
-def export_glb(house: House, out: str | os.PathLike, ceiling: bool = False) -> int:
-    """Write ``house`` as a binary glTF (GLB) with vertex colours, normals and semantic ids.
+def lit_colors(mesh: Mesh) -> np.ndarray:
+    """Vertex colours lit by ambient + directional light (both sides of a face lit alike).
 
-    The ids travel as custom vertex attributes ``_INSTANCE``, ``_CATEGORY`` and ``_ROOM``.
-    Ceilings are left out by default so that a viewer looking from above sees inside.
-
-    Returns:
-        The number of triangles written.
+    The renderer draws these as they are (the lighting is baked), and so does the glTF export.
     """
-    import trimesh
-
-    m = house_mesh(house, ceiling=ceiling)
-    n = m.n_triangles
-    faces = np.arange(3 * n, dtype=np.int64).reshape(n, 3)
-    rgba = np.concatenate([m.colors, np.full((len(m.colors), 1), 255, np.uint8)], axis=1)
-    # glTF is y-up: rotate our z-up world by -90 degrees about x.
-    to_y_up = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], dtype=np.float32)
-    tm = trimesh.Trimesh(
-        vertices=m.positions @ to_y_up.T,
-        faces=faces,
-        vertex_normals=m.normals @ to_y_up.T,
-        vertex_colors=rgba,
-        process=False,
-    )
-    tm.vertex_attributes["_INSTANCE"] = m.instance.astype(np.float32)
-    tm.vertex_attributes["_CATEGORY"] = m.category.astype(np.float32)
-    tm.vertex_attributes["_ROOM"] = m.room.astype(np.float32)
-    data = trimesh.exchange.gltf.export_glb(trimesh.Scene(tm), include_normals=True)
-    atomic_write_bytes(out, data)
-    return n
+    light = LIGHT_DIR / np.linalg.norm(LIGHT_DIR)
+    lambert = np.abs(mesh.normals @ light)
+    lit = mesh.colors.astype(np.float32) * (AMBIENT + DIFFUSE * lambert)[:, None]
+    return np.clip(lit + 0.5, 0, 255).astype(np.uint8)

@@ -21,13 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eqa.house.mesh import Mesh
+from eqa.house.mesh import Mesh, lit_colors
 from eqa.params import AGENT
 
 NEAR, FAR = 0.05, 60.0
 SKY_RGB = (178, 205, 235)  # what is seen beyond a balcony railing
-LIGHT_DIR = np.array([0.35, 0.55, 0.76])  # towards the light, world frame
-AMBIENT, DIFFUSE = 0.58, 0.42
 TILE = 1.5  # side of the floor-plan tiles used for frustum culling (m)
 
 # Lighting is static (a fixed sun plus ambient), so it is baked into the vertex colours at load
@@ -153,14 +151,6 @@ class Frame:
     room: np.ndarray  # (H, W) int32: room id + 1, 0 outside
 
 
-def shade(mesh: Mesh) -> np.ndarray:
-    """Vertex colours lit by ambient + directional light (both sides of a face lit alike)."""
-    light = LIGHT_DIR / np.linalg.norm(LIGHT_DIR)
-    lambert = np.abs(mesh.normals @ light)
-    lit = mesh.colors.astype(np.float32) * (AMBIENT + DIFFUSE * lambert)[:, None]
-    return np.clip(lit + 0.5, 0, 255).astype(np.uint8)
-
-
 def pack_ids(mesh: Mesh) -> np.ndarray:
     """Per-vertex ``instance << 16 | category << 8 | room`` (int32)."""
     if mesh.instance.max(initial=0) >= 1 << 15 or mesh.category.max(initial=0) >= 256:
@@ -233,7 +223,7 @@ class Renderer:
         vert = (order[:, None] * 3 + np.arange(3)).ravel()
         data = np.empty(3 * n_tri, dtype=[("p", "f4", 3), ("c", "u1", 4), ("i", "i4")])
         data["p"] = mesh.positions[vert]
-        data["c"][:, :3], data["c"][:, 3] = shade(mesh)[vert], 255
+        data["c"][:, :3], data["c"][:, 3] = lit_colors(mesh)[vert], 255
         data["i"] = pack_ids(mesh)[vert]
         starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         ends = np.r_[starts[1:], n_tri]
