@@ -1,4 +1,9 @@
-"""Helpers shared by the CLI sub-commands: stderr console, progress bars, JSON output."""
+"""Helpers shared by the CLI sub-commands: the two consoles, progress bars, JSON output.
+
+Unix conventions: a command's result (tables, summaries) goes to stdout through ``console``;
+progress bars, status lines and errors go to stderr through ``log``; with ``--json`` stdout holds
+only the JSON object.
+"""
 
 from __future__ import annotations
 
@@ -15,9 +20,11 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-console = Console(stderr=True)
-if not console.is_terminal:
-    console.width = max(console.width, 120)  # logs and pipes: keep tables readable
+console = Console()  # stdout: the result
+log = Console(stderr=True)  # stderr: progress, status, errors
+for _c in (console, log):
+    if not _c.is_terminal:
+        _c.width = max(_c.width, 120)  # logs and pipes: keep tables readable
 
 
 @contextmanager
@@ -28,7 +35,7 @@ def progress_bar(description: str, total: int) -> Iterator:
         BarColumn(),
         MofNCompleteColumn(),
         TimeRemainingColumn(),
-        console=console,
+        console=log,
         transient=False,
     ) as bar:
         task = bar.add_task(description, total=total)
@@ -99,5 +106,5 @@ def fail(message: str) -> typer.Exit:
         import traceback
 
         traceback.print_exc()
-    console.print(f"[bold red]error:[/] {message}", soft_wrap=True, markup=True)
+    log.print(f"[bold red]error:[/] {message}", soft_wrap=True, markup=True)
     return typer.Exit(code=2)

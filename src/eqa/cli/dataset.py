@@ -13,6 +13,7 @@ from eqa.cli.common import (
     emit_json,
     fail,
     finite,
+    log,
     out_file,
     out_folder,
     progress_bar,
@@ -52,7 +53,7 @@ def build(
         cfg = load_config(preset, seed, houses, target_margin)
     except ValueError as e:
         raise fail(str(e)) from None
-    console.print(
+    log.print(
         f"building {cfg.preset}: {cfg.houses} houses {cfg.splits}, types {cfg.types}, seed {seed}"
     )
     try:
@@ -60,7 +61,7 @@ def build(
     except user_errors() as e:
         raise fail(str(e)) from None
     if s["houses_regenerated"]:
-        console.print(
+        log.print(
             f"{s['houses_regenerated']} house files differed from what seed {seed} gives "
             "(edited?): regenerated from the seed"
         )
@@ -138,3 +139,31 @@ def show(
     except ValueError as e:
         raise fail(str(e)) from None
     console.print(f"{len(chosen)} questions ({', '.join(chosen)}) drawn to {out}")
+
+
+@app.command()
+def export(
+    folder: Path = typer.Argument(..., help="A dataset folder (holding dataset.json)."),
+    fmt: str = typer.Option(
+        ..., "--format", help="habitat: habitat-lab's EQA episodes and the scenes as GLB."
+    ),
+    out: Path = typer.Option(..., "--out", callback=out_folder, help="Folder to write."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """Export a dataset for another framework (habitat-lab); see docs/FORMATS.md."""
+    from eqa.data.export import FORMATS, export_habitat
+
+    if fmt not in FORMATS:
+        raise fail(f"unknown format {fmt!r}: use {', '.join(FORMATS)}")
+    try:
+        r = export_habitat(folder, out, progress=progress_bar)
+    except user_errors() as e:
+        raise fail(str(e)) from None
+    if as_json:
+        emit_json(r)
+        return
+    counts = ", ".join(f"{s} {n}" for s, n in r["episodes"].items())
+    console.print(
+        f"{r['scenes']} scenes and episodes ({counts}) written to {out}: "
+        f"habitat data_path {out}/episodes/{{split}}.json.gz, scenes_dir {out}/scene_datasets"
+    )

@@ -38,13 +38,13 @@ def reproduce(
     as_json: bool = typer.Option(False, "--json", help="Print the table's JSON on stdout."),
 ) -> None:
     """Every stage from houses to the paper's table, resumable; writes OUT/table.md and .json."""
-    from eqa.cli.common import console, emit_json, fail, progress_bar, user_errors
+    from eqa.cli.common import console, emit_json, fail, log, progress_bar, user_errors
     from eqa.cli.evaluate import print_nav_table
     from eqa.reproduce import reproduce as run
 
     out = out or Path("results") / preset
     try:
-        result = run(preset, out, data, seed, houses, progress=progress_bar, log=console.print)
+        result = run(preset, out, data, seed, houses, progress=progress_bar, log=log.print)
     except user_errors() as e:
         raise fail(str(e)) from None
     if as_json:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from eqa.cli.common import console, fail, finite, out_file
+from eqa.cli.common import console, fail, finite, log, out_file
 from eqa.house.model import HouseFormatError, load_house
 
 app = typer.Typer(help="The simulator: egocentric RGB, depth and semantics.", no_args_is_help=True)
@@ -38,7 +38,7 @@ def snapshot(
     if not (x0 <= x <= x1 and y0 <= y <= y1):
         raise fail(f"({x}, {y}) is outside house {house.id}, whose bounds are {house.bounds}")
     if not Collider(house).free(x, y):
-        console.print(f"note: ({x}, {y}) is not a position the agent could stand in")
+        log.print(f"note: ({x}, {y}) is not a position the agent could stand in")
     try:
         with Renderer(size) as r:
             r.load(house_mesh(house))

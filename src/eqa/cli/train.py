@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from eqa.cli.common import console, emit_json, fail, out_folder, progress_bar, user_errors
+from eqa.cli.common import console, emit_json, fail, log, out_folder, progress_bar, user_errors
 
 app = typer.Typer(
     help="Train the paper's models (presets: tiny, cpu, paper).", no_args_is_help=True
@@ -28,7 +28,9 @@ def _train(
         raise fail(str(e)) from None
     if as_json:
         emit_json(m)
-    console.print(summary(m))
+        log.print(summary(m))
+    else:
+        console.print(summary(m))
 
 
 @app.command()

@@ -14,8 +14,9 @@ Layout (docs/FORMATS.md, "House GLB"):
   colours as they are;
 - y up: our z-up world point (x, y, z) is glTF's (x, z, -y), metres.
 
-``colors="instance"`` writes a semantic mesh instead: every object's faces in a colour of its
-own (:func:`instance_color`), structure by room, for habitat's ``*.semantic.glb``.
+``colors="instance"`` writes a semantic mesh instead: every object, and every room's walls,
+floor and ceiling, in a colour of its own (:func:`semantic_table`), for habitat's
+``*.semantic.glb``.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from eqa.fileio import atomic_write_bytes
-from eqa.house.catalog import SEMANTIC_NAMES
+from eqa.house.catalog import SEMANTIC_ID, SEMANTIC_NAMES
 from eqa.house.mesh import Mesh, house_mesh, lit_colors
 from eqa.house.model import House
 
@@ -105,7 +106,7 @@ def glb_bytes(house: House, ceiling: bool = False, colors: str = "lit") -> tuple
     if colors not in ("lit", "instance"):
         raise ValueError(f"colors must be 'lit' or 'instance', got {colors!r}")
     m = house_mesh(house, ceiling=ceiling)
-    rgb = lit_colors(m) if colors == "lit" else _instance_rgb(m)
+    rgb = lit_colors(m) if colors == "lit" else _instance_rgb(house, m)
     positions = m.positions @ TO_Y_UP.T
     normals = m.normals @ TO_Y_UP.T
     buf = _Buffer()
@@ -164,12 +165,42 @@ def glb_bytes(house: House, ceiling: bool = False, colors: str = "lit") -> tuple
     return _pack(gltf, b"".join(buf.chunks)), m.n_triangles
 
 
-def _instance_rgb(m: Mesh) -> np.ndarray:
-    """Per vertex: the object's colour, or for structure its room's (outside: its own key)."""
-    keys = np.where(m.instance > 0, m.instance, -1 - m.room)
-    uniq, inv = np.unique(keys, return_inverse=True)
-    colors = np.array([instance_color(int(k) & 0xFFFFFFFF) for k in uniq], np.uint8)
-    return colors[inv]
+STRUCTURE = ("wall", "floor", "ceiling")
+
+
+def semantic_keys(house: House, m: Mesh) -> np.ndarray:
+    """Per vertex the key of the semantic mesh (:func:`semantic_table` names them).
+
+    Object id + 1 for objects, then one key per room and surface (wall, floor, ceiling), the
+    outside of the walls last.
+    """
+    n_obj, n_rooms = len(house.objects), len(house.rooms)
+    surface = np.zeros(len(m.category), np.int64)
+    for k, name in enumerate(STRUCTURE):
+        surface[m.category == SEMANTIC_ID[name]] = k
+    structure = np.where(
+        m.room > 0, n_obj + 1 + 3 * (m.room.astype(np.int64) - 1) + surface, n_obj + 1 + 3 * n_rooms
+    )
+    return np.where(m.instance > 0, m.instance, structure)
+
+
+def semantic_table(house: House) -> dict[int, tuple[tuple[int, int, int], str, int]]:
+    """Semantic key -> (colour in the semantic mesh, name, region = room id; -1 outside)."""
+    n_obj = len(house.objects)
+    out = {o.id + 1: (instance_color(o.id + 1), o.category, o.room) for o in house.objects}
+    for r in house.rooms:
+        for k, name in enumerate(STRUCTURE):
+            key = n_obj + 1 + 3 * r.id + k
+            out[key] = (instance_color(key), name, r.id)
+    key = n_obj + 1 + 3 * len(house.rooms)
+    out[key] = (instance_color(key), "wall", -1)
+    return out
+
+
+def _instance_rgb(house: House, m: Mesh) -> np.ndarray:
+    """Per vertex the colour of its semantic key (:func:`semantic_keys`)."""
+    uniq, inv = np.unique(semantic_keys(house, m), return_inverse=True)
+    return np.array([instance_color(int(k)) for k in uniq], np.uint8)[inv]
 
 
 def _pack(gltf: dict, binary: bytes) -> bytes:
