@@ -1,4 +1,4 @@
-"""The habitat-lab export: read back as habitat's EQA loader reads it, poses and actions round-trip."""
+"""The habitat-lab export: read back as habitat's EQA loader does; poses and actions round-trip."""
 
 import gzip
 import json

@@ -108,3 +108,58 @@ def fail(message: str) -> typer.Exit:
         traceback.print_exc()
     log.print(f"[bold red]error:[/] {message}", soft_wrap=True, markup=True)
     return typer.Exit(code=2)
+
+
+# -- options with a fixed set of values: checked while parsing, offered by shell completion -------
+# The names are written here so that `eqa --help` and completion never import torch; a test keeps
+# them equal to the modules' own (eqa.models.nav.MODELS, eqa.evaluate.nav.ROWS, the presets).
+SPLITS = ("train", "val", "test")
+NAV_MODELS = ("reactive", "lstm", "reactive-q", "lstm-q", "pacman")
+ANSWER_MODELS = ("vqa", "blind")
+NAV_ROWS = ("Reactive", "LSTM", "Reactive+Q", "LSTM+Q", "PACMAN+Q", "PACMAN-RL+Q", "LSTM+Q-DAgger",
+            "Forward-only", "Random", "ShortestPath+VQA", "HumanNav")  # fmt: skip
+
+
+def _preset_names(config: str) -> tuple[str, ...]:
+    import tomllib
+    from importlib.resources import files
+
+    return tuple(tomllib.loads(files("eqa.configs").joinpath(config).read_text()))
+
+
+def train_presets() -> tuple[str, ...]:
+    """The presets of eqa/configs/train.toml (tiny, cpu, paper)."""
+    return _preset_names("train.toml")
+
+
+def dataset_presets() -> tuple[str, ...]:
+    """The presets of eqa/configs/datasets.toml (tiny, eqa-v1, eqa-full)."""
+    return _preset_names("datasets.toml")
+
+
+def choice(
+    default: Any,
+    flag: str,
+    names: tuple[str, ...] | Any,
+    help: str,
+    **kw: Any,
+) -> Any:
+    """A typer option whose values must be among ``names`` (a tuple or a function giving one).
+
+    A wrong value stops the command while its arguments are parsed, before any work, with the
+    list of valid ones; shell completion (``eqa --install-completion``) offers them.
+    """
+
+    def valid() -> tuple[str, ...]:
+        return names() if callable(names) else names
+
+    def check(value: Any) -> Any:
+        for v in value if isinstance(value, list) else [value]:
+            if v is not None and v not in valid():
+                raise typer.BadParameter(f"{v!r} is not one of {', '.join(valid())}")
+        return value
+
+    def complete(incomplete: str) -> list[str]:
+        return [n for n in valid() if n.startswith(incomplete)]
+
+    return typer.Option(default, flag, help=help, callback=check, autocompletion=complete, **kw)

@@ -9,7 +9,10 @@ import typer
 from rich.table import Table
 
 from eqa.cli.common import (
+    SPLITS,
+    choice,
     console,
+    dataset_presets,
     emit_json,
     fail,
     finite,
@@ -30,7 +33,7 @@ def build(
     out: Path = typer.Option(
         ..., "--out", callback=out_folder, help="Folder for houses/, work/ and dataset.json."
     ),
-    preset: str = typer.Option("eqa-v1", "--preset", help="tiny, eqa-v1 or eqa-full."),
+    preset: str = choice("eqa-v1", "--preset", dataset_presets, "tiny, eqa-v1 or eqa-full."),
     seed: int = typer.Option(
         0, "--seed", min=0, help="Seed of houses, questions and expert sources."
     ),
@@ -121,7 +124,7 @@ def show(
     n: int = typer.Option(
         3, "--n", min=1, max=12, help="How many questions (one of each type first)."
     ),
-    split: str = typer.Option("test", "--split", help="train, val or test."),
+    split: str = choice("test", "--split", SPLITS, "train, val or test."),
     qid: list[str] = typer.Option([], "--id", help="Question ids to show (repeatable)."),
 ) -> None:
     """Draw questions: the view at the end of the expert path, and the path on the map."""

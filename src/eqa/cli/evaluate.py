@@ -8,7 +8,17 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from eqa.cli.common import console, emit_json, fail, out_folder, progress_bar, user_errors
+from eqa.cli.common import (
+    NAV_ROWS,
+    SPLITS,
+    choice,
+    console,
+    emit_json,
+    fail,
+    out_folder,
+    progress_bar,
+    user_errors,
+)
 
 app = typer.Typer(help="Evaluate models with the paper's metrics.", no_args_is_help=True)
 
@@ -22,7 +32,7 @@ def vqa(
         help="Run folder(s) with cnn.pt, vqa.pt, blind.pt; repeat for seeds. "
         "Default: the shipped cpu checkpoints.",
     ),
-    split: str = typer.Option("test", "--split", help="train, val, test or all."),
+    split: str = choice("test", "--split", (*SPLITS, "all"), "train, val, test or all."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """ShortestPath+VQA: answering from the last 5 expert frames, beside the blind model."""
@@ -76,11 +86,11 @@ def nav(
         "--ckpt",
         help="Run folder with cnn.pt, vqa.pt and nav_*.pt. Default: the shipped cpu checkpoints.",
     ),
-    split: str = typer.Option("test", "--split", help="train, val or test."),
+    split: str = choice("test", "--split", SPLITS, "train, val or test."),
     max_questions: int | None = typer.Option(
         None, "--max-questions", min=1, help="Only the first N questions (houses in order)."
     ),
-    row: list[str] = typer.Option([], "--row", help="Only these rows (repeatable)."),
+    row: list[str] = choice([], "--row", NAV_ROWS, "Only these rows (repeatable)."),
     workers: int | None = typer.Option(None, "--workers", min=1, help="Processes (one per core)."),
     out: Path | None = typer.Option(
         None, "--out", callback=out_folder, help="Also write table.md and table.json here."

@@ -7,13 +7,32 @@ from pathlib import Path
 import typer
 
 from eqa.cli import bench, dataset, demo, evaluate, houses, sim, train, web
-from eqa.cli.common import out_folder
+from eqa.cli.common import choice, out_folder, train_presets
 
 app = typer.Typer(
     help="Embodied Question Answering on procedurally generated houses, on a CPU.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        import eqa
+
+        typer.echo(f"eqa {eqa.__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """Embodied Question Answering on procedurally generated houses, on a CPU."""
+
+
 app.add_typer(houses.app, name="houses")
 app.add_typer(sim.app, name="sim")
 app.add_typer(dataset.app, name="dataset")
@@ -26,7 +45,7 @@ app.command(name="web")(web.web)
 
 @app.command()
 def reproduce(
-    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
     out: Path | None = typer.Option(
         None, "--out", callback=out_folder, help="Results folder (default results/PRESET)."
     ),

@@ -8,7 +8,19 @@ from typing import Any
 
 import typer
 
-from eqa.cli.common import console, emit_json, fail, log, out_folder, progress_bar, user_errors
+from eqa.cli.common import (
+    ANSWER_MODELS,
+    NAV_MODELS,
+    choice,
+    console,
+    emit_json,
+    fail,
+    log,
+    out_folder,
+    progress_bar,
+    train_presets,
+    user_errors,
+)
 
 app = typer.Typer(
     help="Train the paper's models (presets: tiny, cpu, paper).", no_args_is_help=True
@@ -39,7 +51,7 @@ def cnn(
     run: Path = typer.Option(
         Path("runs/cpu"), "--run", callback=out_folder, help="Run folder for checkpoints and logs."
     ),
-    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
     seed: int = typer.Option(0, "--seed", min=0),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
@@ -66,8 +78,8 @@ def vqa(
     run: Path = typer.Option(
         Path("runs/cpu"), "--run", callback=out_folder, help="Run folder (holding cnn.pt)."
     ),
-    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
-    model: str = typer.Option("vqa", "--model", help="vqa (question + frames) or blind."),
+    preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
+    model: str = choice("vqa", "--model", ANSWER_MODELS, "vqa (question + frames) or blind."),
     seed: int = typer.Option(0, "--seed", min=0),
     cnn_ckpt: Path | None = typer.Option(
         None, "--cnn", help="Pretrained CNN (default RUN/cnn.pt)."
@@ -99,10 +111,10 @@ def nav(
     run: Path = typer.Option(
         Path("runs/cpu"), "--run", callback=out_folder, help="Run folder (holding cnn.pt)."
     ),
-    model: str = typer.Option(
-        "pacman", "--model", help="reactive, lstm, reactive-q, lstm-q or pacman."
+    model: str = choice(
+        "pacman", "--model", NAV_MODELS, "reactive, lstm, reactive-q, lstm-q or pacman."
     ),
-    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
     seed: int = typer.Option(0, "--seed", min=0),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
@@ -131,7 +143,7 @@ def rl(
         callback=out_folder,
         help="Run folder (cnn.pt, vqa.pt, nav_pacman.pt).",
     ),
-    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
     seed: int = typer.Option(0, "--seed", min=0),
     iterations: int | None = typer.Option(None, "--iterations", min=1, help="Override the preset."),
     workers: int | None = typer.Option(
@@ -164,7 +176,7 @@ def dagger(
         callback=out_folder,
         help="Run folder (cnn.pt, vqa.pt, nav_lstm-q.pt).",
     ),
-    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
     seed: int = typer.Option(0, "--seed", min=0),
     rounds: int | None = typer.Option(None, "--rounds", min=1, help="Override the preset."),
     workers: int | None = typer.Option(
@@ -197,7 +209,7 @@ def vqa_nav(
         callback=out_folder,
         help="Run folder (cnn.pt, vqa.pt and the navigators whose frames it learns from).",
     ),
-    preset: str = typer.Option("cpu", "--preset", help="tiny, cpu or paper."),
+    preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
     seed: int = typer.Option(0, "--seed", min=0),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
     workers: int | None = typer.Option(
