@@ -65,6 +65,32 @@ def test_bad_inputs_are_clear_errors(tiny, tmp_path):
     r = runner.invoke(
         app, ["train", "cnn", "--data", str(tiny), "--run", str(tmp_path), "--preset", "huge"]
     )
-    assert r.exit_code == 2 and "no cnn preset 'huge'" in r.output
+    said = " ".join(r.output.split())
+    assert r.exit_code == 2 and "'huge' is not one of cpu, tiny, paper" in said
     r = runner.invoke(app, ["train", "vqa", "--data", str(tiny), "--run", str(tmp_path / "none")])
     assert r.exit_code == 2 and "eqa train" in r.output
+
+
+def test_tensorboard_has_the_config_and_train_beside_val(tiny_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams.plugin_data_pb2 import HParamsPluginData
+
+    for tb in ("tb_vqa", "tb_cnn"):
+        acc = EventAccumulator(str(tiny_run / tb))
+        acc.Reload()
+        tags = acc.Tags()
+        start = acc.PluginTagToContent("hparams")["_hparams_/session_start_info"]
+        hparams = HParamsPluginData.FromString(start).session_start_info.hparams
+        assert {"preset", "lr", "epochs", "seed"} <= set(hparams)
+        assert hparams["preset"].string_value == "tiny"
+        assert "config/text_summary" in tags["tensors"]
+        train = [t for t in tags["scalars"] if t.startswith("train/")]
+        val = [t for t in tags["scalars"] if t.startswith("val/")]
+        assert train and val
+        steps = {tuple(e.step for e in acc.Scalars(t)) for t in train + val}
+        assert len(steps) == 1  # every train and val curve has the same steps
+    acc = EventAccumulator(str(tiny_run / "tb_vqa"))
+    acc.Reload()
+    assert {"train/loss", "val/loss", "train/accuracy", "val/accuracy"} <= set(
+        acc.Tags()["scalars"]
+    )

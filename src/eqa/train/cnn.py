@@ -150,13 +150,14 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     last = run_dir / "cnn_last.pt"
     ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"])
     epoch0 = ck["epoch"] if ck else 0
-    log = Logger(run_dir / "tb_cnn")
+    log = Logger(run_dir / "tb_cnn", cfg, ("val/seg_miou", "val/depth_abs_error_m"))
     steps_per_epoch = int(np.ceil(cfg.train_frames / cfg.batch))
     t0 = time.perf_counter()
     metrics: dict[str, float] = {}
     with bar("pretrain cnn", (cfg.epochs - epoch0) * steps_per_epoch) as adv:
         for epoch in range(epoch0, cfg.epochs):
             order = torch.randperm(cfg.train_frames, generator=gen).numpy()
+            sums: dict[str, float] = {}
             for s in range(steps_per_epoch):
                 idx = np.sort(order[s * cfg.batch : (s + 1) * cfg.batch])
                 loss = losses(model, *_batch(train, idx), cfg)
@@ -164,13 +165,14 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
                 loss["total"].backward()
                 opt.step()
                 step = epoch * steps_per_epoch + s
+                for k, v in loss.items():
+                    sums[f"loss_{k}"] = sums.get(f"loss_{k}", 0.0) + v.item() / steps_per_epoch
                 if s % 20 == 0:
                     for k, v in loss.items():
-                        log.scalar(f"losses/{k}", v.item(), step)
+                        log.scalar(f"batch/loss_{k}", v.item(), step)
                 adv(1)
             metrics = evaluate_cnn(model, val)
-            for k, v in metrics.items():
-                log.scalar(f"val/{k}", v, (epoch + 1) * steps_per_epoch)
+            log.epoch((epoch + 1) * steps_per_epoch, sums, metrics)
             save_last(last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"])
     if not metrics:
         metrics = evaluate_cnn(model, val)

@@ -101,9 +101,14 @@ def seed_everything(seed: int) -> torch.Generator:
 
 
 class Logger:
-    """TensorBoard scalars when tensorboard is installed, always a plain-text log beside them."""
+    """TensorBoard scalars when tensorboard is installed, always a plain-text log beside them.
 
-    def __init__(self, folder: str | os.PathLike):
+    With ``config`` (the stage's config dataclass) the run's hyperparameters are written for
+    TensorBoard's HParams tab (beside ``metrics``, the tags it tabulates) and as text; use
+    :meth:`epoch` to put a stage's train and val numbers at the same step.
+    """
+
+    def __init__(self, folder: str | os.PathLike, config: Any = None, metrics: tuple = ()):
         """Log into ``folder`` (created)."""
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -114,6 +119,26 @@ class Logger:
         except ImportError:
             self.tb = None
         self.text = open(self.folder / "log.txt", "a")  # noqa: SIM115 - closed in close()
+        if config is not None:
+            self._config(config, metrics)
+
+    def _config(self, config: Any, metrics: tuple) -> None:
+        import json
+
+        params = asdict(config) if hasattr(config, "__dataclass_fields__") else dict(config)
+        flat = {k: v if isinstance(v, bool | int | float | str) else json.dumps(v)
+                for k, v in params.items()}  # fmt: skip
+        self.text.write(f"config\t{json.dumps(params, sort_keys=True)}\n")
+        if self.tb is None:
+            return
+        from torch.utils.tensorboard.summary import hparams
+
+        # Written into this run's own event file (SummaryWriter.add_hparams would start a new,
+        # time-named run folder): HParams reads the metrics from the scalars with these tags.
+        for summary in hparams(flat, {m: 0.0 for m in metrics}):
+            self.tb.file_writer.add_summary(summary)
+        block = "\n".join(f"    {k} = {v}" for k, v in sorted(flat.items()))
+        self.tb.add_text("config", block, 0)
 
     def scalar(self, tag: str, value: float, step: int) -> None:
         """Record ``tag`` = ``value`` at ``step``."""
@@ -121,6 +146,12 @@ class Logger:
             self.tb.add_scalar(tag, value, step)
         self.text.write(f"{step}\t{tag}\t{value:.6g}\n")
         self.text.flush()
+
+    def epoch(self, step: int, train: dict[str, float], val: dict[str, float]) -> None:
+        """An epoch's train means as ``train/*`` and its val numbers as ``val/*``, at ``step``."""
+        for split, values in (("train", train), ("val", val)):
+            for k, v in values.items():
+                self.scalar(f"{split}/{k}", float(v), step)
 
     def close(self) -> None:
         """Flush and close."""

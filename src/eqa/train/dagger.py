@@ -187,7 +187,7 @@ def train_dagger(
         round0, history = ck["round"], ck["history"]
         rng.bit_generator.state = ck["rng"]
         aggregated = ck["episodes"]
-    log = Logger(run_dir / "tb_dagger")
+    log = Logger(run_dir / "tb_dagger", cfg, ("dagger/label_agreement", "dagger/d_T"))
     worker = {
         "data_dir": str(data_dir),
         "cnn_ckpt": str(run_dir / "cnn.pt"),

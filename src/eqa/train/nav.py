@@ -166,7 +166,7 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"], encoder=enc_key)
     if ck:
         epoch0, best, best_state = ck["epoch"], ck["best"], ck["best_state"]
-    log = Logger(run_dir / f"tb_{name}")
+    log = Logger(run_dir / f"tb_{name}", cfg, ("val/loss", "val/accuracy"))
     steps = int(np.ceil(len(train) / cfg.batch))
     reactive = cfg.model.startswith("reactive")
     val_windows = torch.full((len(val),), 55)  # T-50 and the 5 warm-up steps
@@ -179,6 +179,7 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
                 cfg.min_window, cfg.max_window + 1, (len(train),), generator=gen
             )
             model.train()
+            sums = {"loss": 0.0, "accuracy": 0.0}
             for s in range(steps):
                 idx = order[s * cfg.batch : (s + 1) * cfg.batch]
                 loss, m = nav_loss(
@@ -187,9 +188,11 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
+                sums["loss"] += loss.item() * len(idx)
+                sums["accuracy"] += m["accuracy"] * len(idx)
                 if s % 20 == 0:
-                    log.scalar("losses/imitation", loss.item(), epoch * steps + s)
-                    log.scalar("train/accuracy", m["accuracy"], epoch * steps + s)
+                    log.scalar("batch/imitation_loss", loss.item(), epoch * steps + s)
+                    log.scalar("batch/accuracy", m["accuracy"], epoch * steps + s)
                 adv(1)
             model.eval()
             with torch.no_grad():
@@ -205,8 +208,7 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
                     losses.append(loss.item() * len(idx))
                     accs.append(m["accuracy"] * len(idx))
             v = {"loss": sum(losses) / len(val), "accuracy": sum(accs) / len(val)}
-            for k, x in v.items():
-                log.scalar(f"val/{k}", x, (epoch + 1) * steps)
+            log.epoch((epoch + 1) * steps, {k: x / len(train) for k, x in sums.items()}, v)
             if v["loss"] < best:
                 best, val_metrics = v["loss"], v
                 best_state = {k: x.clone() for k, x in model.state_dict().items()}

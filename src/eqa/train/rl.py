@@ -189,7 +189,7 @@ def train_rl(
     if ck:
         rng.bit_generator.state = ck["rng"]
         state = ck["state"]
-    log = Logger(run_dir / "tb_rl")
+    log = Logger(run_dir / "tb_rl", cfg, ("reward/episode", "success/answered_correctly"))
     t0 = time.perf_counter()
     steps = 0
     worker = {

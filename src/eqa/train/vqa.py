@@ -96,7 +96,7 @@ def train_vqa(cfg: VQAConfig, data_dir, cnn_ckpt, run_dir, progress=None) -> dic
     ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"], encoder=enc_key)
     if ck:
         epoch0, best_acc, best_state = ck["epoch"], ck["best_acc"], ck["best_state"]
-    log = Logger(run_dir / f"tb_{name}")
+    log = Logger(run_dir / f"tb_{name}", cfg, ("val/loss", "val/accuracy", "val/mean_rank"))
     bar = progress or silent
     t0 = time.perf_counter()
     tokens, answers = torch.from_numpy(table["tokens"]), torch.from_numpy(table["answers"])
@@ -104,6 +104,7 @@ def train_vqa(cfg: VQAConfig, data_dir, cnn_ckpt, run_dir, progress=None) -> dic
     with bar(f"train {name}", (cfg.epochs - epoch0) * steps) as adv:
         for epoch in range(epoch0, cfg.epochs):
             order = train_idx[torch.randperm(len(train_idx), generator=gen).numpy()]
+            sums = {"loss": 0.0, "accuracy": 0.0}
             for s in range(steps):
                 idx = torch.from_numpy(order[s * cfg.batch : (s + 1) * cfg.batch])
                 logits, _ = model(tokens[idx], feats[idx])
@@ -111,13 +112,16 @@ def train_vqa(cfg: VQAConfig, data_dir, cnn_ckpt, run_dir, progress=None) -> dic
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
+                sums["loss"] += loss.item() * len(idx)
+                sums["accuracy"] += (logits.argmax(1) == answers[idx]).sum().item()
                 if s % 20 == 0:
-                    log.scalar("losses/answer", loss.item(), epoch * steps + s)
+                    log.scalar("batch/answer_loss", loss.item(), epoch * steps + s)
                 adv(1)
             scores = predict_answers(model, tokens[val_idx], feats[val_idx])
             val = answer_metrics(ranks(scores, answers[val_idx].numpy()))
-            for k, v in val.items():
-                log.scalar(f"val/{k}", v, (epoch + 1) * steps)
+            val_loss = F.cross_entropy(torch.from_numpy(scores), answers[val_idx]).item()
+            train_means = {k: x / len(train_idx) for k, x in sums.items()}
+            log.epoch((epoch + 1) * steps, train_means, {"loss": val_loss, **val})
             if val[cfg.select] > best_acc:
                 best_acc = val[cfg.select]
                 best_state = {k: v.clone() for k, v in model.state_dict().items()}

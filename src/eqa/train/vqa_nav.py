@@ -149,7 +149,7 @@ def train_vqa_nav(
     ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"], encoder=enc_key)
     if ck:
         epoch0, best_acc, best_state = ck["epoch"], ck["best_acc"], ck["best_state"]
-    log = Logger(run_dir / "tb_vqa-nav")
+    log = Logger(run_dir / "tb_vqa-nav", cfg, ("val/accuracy_on_navigator_frames",))
     n = len(train["answers"])
     steps = int(np.ceil(n / cfg.batch))
     with (progress or silent)("train vqa-nav", (cfg.epochs - epoch0) * steps) as adv:
