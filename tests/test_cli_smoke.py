@@ -2,6 +2,7 @@
 
 import json
 
+import imageio.v3 as iio
 import numpy as np
 from PIL import Image
 from typer.testing import CliRunner
@@ -29,7 +30,13 @@ def test_demo_writes_every_artefact_and_answers(tmp_path):
     if (SHIPPED / "nav_pacman.pt").exists():
         gifs = sorted(out.glob("episode_*.gif"))
         assert gifs and "animations (PACMAN" in r.output
-        assert Image.open(gifs[0]).n_frames >= 2
+        n = Image.open(gifs[0]).n_frames
+        assert n >= 2
+        # The same animation as H.264 MP4 (the GIF merges repeated frames; the MP4 keeps them).
+        video = iio.imread(gifs[0].with_suffix(".mp4"), extension=".mp4")
+        assert video.shape[0] >= n and video.shape[-1] == 3
+    walk = iio.imread(out / "walk.mp4", extension=".mp4")
+    assert walk.shape[0] == 61 and walk.shape[1:3] == (224, 224)  # the start and 60 actions
     assert not list(out.rglob("*.tmp*")), "no temporary file is left behind"
 
 

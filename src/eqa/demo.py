@@ -23,7 +23,7 @@ from eqa.data.cache import question_features
 from eqa.data.config import load_config
 from eqa.data.format import house_path, load_dataset, question_table
 from eqa.env import EmbodiedQAEnv
-from eqa.evaluate.animate import episode_animation
+from eqa.evaluate.animate import episode_animation, save_animation
 from eqa.evaluate.nav import eval_nav
 from eqa.fileio import atomic_path
 from eqa.house.generate import house_filename, write_houses
@@ -58,7 +58,7 @@ def make_houses(out: Path, n: int = 4, seed: int = 0, progress=None) -> dict[str
 
 
 def random_walk(out: Path, house: House, steps: int = 60, seed: int = 0, progress=None) -> dict:
-    """A forward-biased random walk in ``house``; writes walk.gif, view.png and walk_map.png."""
+    """A forward-biased random walk in ``house``; writes walk.gif / .mp4, view.png, walk_map.png."""
     import imageio.v3 as iio
 
     env = EmbodiedQAEnv(houses=[house], size=224, sensors=("rgb", "depth", "semantic"))
@@ -79,8 +79,7 @@ def random_walk(out: Path, house: House, steps: int = 60, seed: int = 0, progres
             out / "view.png",
             f"{info['house']} after the walk, in the {info['room']}",
         )
-        with atomic_path(out / "walk.gif") as tmp:
-            iio.imwrite(tmp, np.stack(frames), duration=100, loop=0, extension=".gif")
+        save_animation(frames, out / "walk.gif", frame_ms=100)
         with atomic_path(out / "walk_map.png") as tmp:
             iio.imwrite(tmp, env.topdown(), extension=".png")
     finally:

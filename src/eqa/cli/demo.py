@@ -38,7 +38,7 @@ def demo(
     )
     console.print(
         f"maps: {out}/*_map.png   meshes: {out}/*.glb   egocentric view: {out}/view.png   "
-        f"walk: {out}/walk.gif, {out}/walk_map.png   houses: {made['folder']}/"
+        f"walk: {out}/walk.gif (.mp4), {out}/walk_map.png   houses: {made['folder']}/"
     )
     console.print(f"a tiny EQA dataset on houses of seed {seed + 1} (never seen in training)")
     qa = answer_questions(out, seed + 1, progress=progress_bar)

@@ -1,9 +1,13 @@
-"""Animations of navigation episodes: egocentric view, top-down map with the path, the answer."""
+"""Animations of navigation episodes: egocentric view, top-down map with the path, the answer.
+
+Each animation is written as a GIF (for pages) and an H.264 MP4 (for papers and slides).
+"""
 
 from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 
@@ -11,6 +15,46 @@ from eqa.fileio import atomic_path
 from eqa.house.model import House
 from eqa.rollout.episodes import Episode
 from eqa.sim.agent import N_HEADINGS
+
+
+def save_video(frames, out: str | os.PathLike, fps: float = 10.0) -> None:
+    """Write RGB ``frames`` (N, H, W, 3) uint8 as an H.264 MP4 (yuv420p, atomically).
+
+    Odd sizes are padded by one black row / column (yuv420p needs even sides); the encoder is
+    imageio-ffmpeg's bundled ffmpeg.
+    """
+    import imageio_ffmpeg
+
+    frames = np.asarray(frames, dtype=np.uint8)
+    n, h, w, _ = frames.shape
+    padded = np.zeros((n, h + h % 2, w + w % 2, 3), np.uint8)
+    padded[:, :h, :w] = frames
+    with atomic_path(out) as tmp:
+        writer = imageio_ffmpeg.write_frames(
+            str(tmp),
+            (padded.shape[2], padded.shape[1]),
+            fps=fps,
+            codec="libx264",
+            pix_fmt_out="yuv420p",
+            macro_block_size=1,
+            output_params=["-movflags", "+faststart"],
+            ffmpeg_log_level="error",
+        )
+        writer.send(None)
+        for f in padded:
+            writer.send(np.ascontiguousarray(f))
+        writer.close()
+
+
+def save_animation(frames, out: str | os.PathLike, frame_ms: int, mp4: bool = True) -> None:
+    """``frames`` as a looping GIF at ``out`` and, with ``mp4``, the same as ``out``.mp4."""
+    import imageio.v3 as iio
+
+    frames = np.stack(frames)
+    with atomic_path(out) as tmp:
+        iio.imwrite(tmp, frames, duration=frame_ms, loop=0, extension=".gif")
+    if mp4:
+        save_video(frames, Path(out).with_suffix(".mp4"), fps=1000 / frame_ms)
 
 
 def episode_animation(
@@ -22,13 +66,13 @@ def episode_animation(
     out: str | os.PathLike,
     size: int = 224,
     top: int = 5,
+    mp4: bool = True,
 ) -> int:
-    """Write a GIF of ``episode`` to ``out``; returns the number of frames.
+    """Write a GIF of ``episode`` to ``out`` (and an MP4 beside it); returns the frame count.
 
     Left: what the agent sees; middle: the map with its path (star: the target); right: the
     answerer's top answers (softmax of its scores) once the agent has stopped.
     """
-    import imageio.v3 as iio
     import matplotlib
 
     matplotlib.use("Agg")
@@ -85,6 +129,5 @@ def episode_animation(
         frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)
     frames += [frames[-1]] * 10  # hold the answer
-    with atomic_path(out) as tmp:
-        iio.imwrite(tmp, np.stack(frames), duration=150, loop=0, extension=".gif")
+    save_animation(frames, out, frame_ms=150, mp4=mp4)
     return len(frames)
