@@ -69,7 +69,7 @@ def test_dataset_show_draws_chosen_questions(tiny, tmp_path):
     assert r.exit_code == 0, r.output
     assert qid in r.output and png.read_bytes()[:4] == b"\x89PNG"
     r = runner.invoke(app, ["dataset", "show", str(tiny), "--split", "nope"])
-    assert r.exit_code == 2 and "unknown split" in r.output
+    assert r.exit_code == 2 and "'nope' is not one of train, val" in " ".join(r.output.split())
 
 
 def test_bench_houses_reports_json():

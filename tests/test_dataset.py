@@ -123,7 +123,7 @@ def test_cli_build_and_stats(tiny, tmp_path):
     assert s["questions"] == sum(s["by_type"].values()) > 0
     assert 0.0 <= s["blind_prior_accuracy"] < 0.6
     r = runner.invoke(app, ["dataset", "build", "--preset", "nope", "--out", str(tmp_path)])
-    assert r.exit_code == 2 and "unknown preset" in r.output
+    assert r.exit_code == 2 and "'nope' is not one of tiny" in " ".join(r.output.split())
     r = runner.invoke(app, ["dataset", "stats", str(tmp_path / "none")])
     assert r.exit_code == 2 and "eqa dataset build" in r.output
 
