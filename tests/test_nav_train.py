@@ -38,6 +38,14 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     assert m["rounds"] == 1 and m["aggregated_episodes"] > 0
     assert 0 <= m["history"][0]["label_agreement"] <= 1
     assert load_checkpoint(run / "nav_lstm-q-dagger.pt")["kind"] == "nav:lstm-q-dagger"
+    r = runner.invoke(app, ["train", "ppo", "--data", str(tiny), "--run", str(run),
+                            "--preset", "tiny", "--workers", "2", "--json"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    assert m["iterations"] == 2 and m["start"] == "lstm-q-dagger" and m["rollout_steps"] > 0
+    ppo = load_checkpoint(run / "nav_lstm-q-ppo.pt")
+    assert ppo["kind"] == "nav:lstm-q-ppo" and ppo["config"]["model"] == "lstm-q"
+    assert "ppo/kl" in (run / "tb_ppo" / "log.txt").read_text()
     args = ["eval", "nav", "--data", str(tiny), "--ckpt", str(run), "--json"]
     # By default every row answers with the paper's VQA.
     r = runner.invoke(app, [*args, "--workers", "1", "--row", "ShortestPath+VQA"])
@@ -60,7 +68,8 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     # The oracle row keeps the paper's VQA: its answers do not change.
     assert out["rows"]["ShortestPath+VQA"] == paper_vqa["rows"]["ShortestPath+VQA"]
     rows = {"Reactive", "LSTM", "Reactive+Q", "LSTM+Q", "PACMAN+Q", "PACMAN-RL+Q",
-            "LSTM+Q-DAgger", "Forward-only", "Random", "ShortestPath+VQA"}  # fmt: skip
+            "LSTM+Q-DAgger", "LSTM+Q-PPO", "Forward-only", "Random",
+            "ShortestPath+VQA"}  # fmt: skip
     assert set(out["rows"]) == rows and out["questions"] > 0
     for row in rows:
         for s in SPAWNS:
@@ -162,3 +171,22 @@ def test_spawns_come_from_the_dataset_and_short_paths_are_skipped(tiny, tiny_run
             assert c["d_goal_center"] > 0  # the centre lies inside the object
     sp = res["rows"]["ShortestPath+VQA"]["T10"]
     assert sp["d_T"] == 0.0 and sp["d_0"] == pytest.approx(sp["d_delta"])
+
+
+def test_gae_matches_the_recursion_and_ignores_padding():
+    import torch
+
+    from eqa.train.ppo import gae
+
+    rewards = torch.tensor([[0.0, 1.0, 2.0, 0.0], [0.5, 0.0, 0.0, 0.0]])
+    values = torch.tensor([[0.1, 0.2, 0.3, 9.0], [0.4, 9.0, 9.0, 9.0]])
+    own = torch.tensor([[False, True, True, False], [True, False, False, False]])
+    adv, ret = gae(rewards, values, own, gamma=0.9, lam=0.8)
+    # Episode 0: own steps 1 and 2, terminal after 2 (value 0 beyond).
+    d2 = 2.0 - 0.3
+    d1 = 1.0 + 0.9 * 0.3 - 0.2
+    assert adv[0, 2].item() == pytest.approx(d2)
+    assert adv[0, 1].item() == pytest.approx(d1 + 0.9 * 0.8 * d2)
+    assert adv[0, 0].item() == 0 and adv[0, 3].item() == 0  # warm-up and padding
+    assert adv[1, 0].item() == pytest.approx(0.5 - 0.4)
+    assert torch.allclose(ret[own], (adv + values)[own])

@@ -168,6 +168,39 @@ def rl(
 
 
 @app.command()
+def ppo(
+    data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
+    run: Path = typer.Option(
+        Path("runs/cpu"),
+        "--run",
+        callback=out_folder,
+        help="Run folder (cnn.pt, vqa.pt, nav_lstm-q-dagger.pt or nav_lstm-q.pt).",
+    ),
+    preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
+    seed: int = typer.Option(0, "--seed", min=0),
+    iterations: int | None = typer.Option(None, "--iterations", min=1, help="Override the preset."),
+    workers: int | None = typer.Option(
+        None, "--workers", min=1, help="Rollout processes (one per core)."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+) -> None:
+    """Recurrent PPO (GAE, clipped ratio) of LSTM+Q from its best imitation weights."""
+    from eqa.train.common import make_config
+    from eqa.train.ppo import PPOConfig, train_ppo
+
+    _train(
+        lambda: make_config(PPOConfig, preset, "ppo", seed=seed, iterations=iterations),
+        lambda cfg: train_ppo(cfg, data, run, workers=workers, progress=progress_bar),
+        as_json,
+        lambda m: (
+            f"LSTM+Q-PPO: {m['iterations']} iterations from nav_{m['start']}.pt, "
+            f"{m['rollout_steps']} steps at {m['steps_per_second']:.0f} steps/s (rollouts and "
+            f"updates); {run}/nav_lstm-q-ppo.pt"
+        ),
+    )
+
+
+@app.command()
 def dagger(
     data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
     run: Path = typer.Option(

@@ -51,6 +51,7 @@ LEARNED = {
     "PACMAN+Q": "nav_pacman.pt",
     "PACMAN-RL+Q": "nav_pacman-rl.pt",
     "LSTM+Q-DAgger": "nav_lstm-q-dagger.pt",
+    "LSTM+Q-PPO": "nav_lstm-q-ppo.pt",
 }
 BASELINES = ("Forward-only", "Random", "ShortestPath+VQA")
 ROWS = (*LEARNED, *BASELINES, "HumanNav")

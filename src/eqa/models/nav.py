@@ -136,8 +136,8 @@ class LSTMNav(_WithQuestion):
         self.rnn = nn.LSTM(128 + self.q_dim + 32, hidden, batch_first=True)
         self.head = nn.Linear(hidden, N_ACTIONS)
 
-    def forward(self, frames, prev_actions, q, state=None):
-        """Frames (B, T, D), previous actions (B, T), question (B, q_dim) -> (B, T, 4), state."""
+    def outputs(self, frames, prev_actions, q, state=None):
+        """The LSTM's outputs (B, T, hidden) and state, before the action head."""
         x = torch.cat(
             [
                 self.frame(frames),
@@ -146,7 +146,11 @@ class LSTMNav(_WithQuestion):
             ],
             dim=-1,
         )
-        out, state = self.rnn(x, state)
+        return self.rnn(x, state)
+
+    def forward(self, frames, prev_actions, q, state=None):
+        """Frames (B, T, D), previous actions (B, T), question (B, q_dim) -> (B, T, 4), state."""
+        out, state = self.outputs(frames, prev_actions, q, state)
         return self.head(out), state
 
 
