@@ -59,6 +59,7 @@ class HouseJob:
     record: bool = False  # keep the frames and decisions (RL)
     max_actions: int = AGENT.max_actions
     replays: dict[tuple, list[int]] = field(default_factory=dict)  # HumanNav's actions
+    repeats: int = 1  # episodes per (question, spawn, row): RL samples several from one start
 
 
 @dataclass
@@ -279,12 +280,13 @@ class RolloutWorker:
                     continue
                 x, y, h = q["expert"]["poses"][start]
                 for row in job.rows:
-                    e = _Running(q=q, spawn=sp, row=row, start=start, pose=Pose(x, y, int(h)))
-                    e.poses = [[x, y, int(h)]]
-                    e.warmup = min(WARMUP, start) if row in self.models else 0
-                    k = start - e.warmup - 1  # the action before the first one the agent sees
-                    e.first_prev = q["expert"]["actions"][k] if k >= 0 else START
-                    runs.append(e)
+                    for _ in range(job.repeats):
+                        e = _Running(q=q, spawn=sp, row=row, start=start, pose=Pose(x, y, int(h)))
+                        e.poses = [[x, y, int(h)]]
+                        e.warmup = min(WARMUP, start) if row in self.models else 0
+                        k = start - e.warmup - 1  # the action before the first the agent sees
+                        e.first_prev = q["expert"]["actions"][k] if k >= 0 else START
+                        runs.append(e)
         return runs, skipped
 
     def _start_agents(self, job: HouseJob, runs: list[_Running]) -> dict[str, Agent]:

@@ -53,7 +53,9 @@ class PPOConfig:
     houses: int
     """Train houses sampled per iteration."""
     questions: int
-    """Questions per sampled house (each one episode)."""
+    """Questions per sampled house."""
+    repeats: int = 4
+    """Episodes sampled per question and spawn (they share most views: rendering is cached)."""
     lr: float = 0.0001
     """Adam learning rate."""
     gamma: float = 0.99
@@ -122,7 +124,8 @@ def sample_jobs(dataset: DatasetRecord, cfg: PPOConfig, rng: np.random.Generator
         ]
         for k in sorted(set(k_of)):
             ids = [qs[i]["id"] for i, kk in zip(pick, k_of, strict=True) if kk == k]
-            jobs.append(HouseJob(str(hid), ids, [f"T{k}"], [ROW], sample=True, record=True))
+            jobs.append(HouseJob(str(hid), ids, [f"T{k}"], [ROW], sample=True, record=True,
+                                 repeats=cfg.repeats))  # fmt: skip
     return jobs
 
 
