@@ -79,6 +79,15 @@ def test_bench_houses_reports_json():
     assert s["houses"] == 3 and s["houses_per_second"] > 0 and "cpu" in s["machine"]
 
 
+def test_bench_rl_reports_steps_per_second(tiny):
+    r = runner.invoke(app, ["bench", "rl", "--data", str(tiny), "--iterations", "1",
+                            "--workers", "1", "--json"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.stdout)
+    assert s["iterations"] == 1 and s["steps"] > 0 and s["steps_per_second"] > 0
+    assert 0 < s["rollout_share"] <= 1 and s["one_core"]["cnn_ms_per_frame"] > 0
+
+
 def test_episode_animation_has_a_frame_per_pose(tiny, tmp_path):
     from eqa.evaluate.animate import episode_animation
     from eqa.rollout.episodes import Episode

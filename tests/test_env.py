@@ -158,6 +158,10 @@ def test_gym_make_needs_no_import_of_eqa():
         "(the Makefile copies it) or install the wheel"
     )
     assert out.stdout.split() == ["(16,", "16,", "3)", "True"]
+    # A library probing for gymnasium first (find_spec) does not use the hook up.
+    probe = "import importlib.util as u; u.find_spec('gymnasium'); " + code
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.split()[-1] == "True", out.stderr
     # Without gymnasium, start-up loads nothing of eqa but the tiny hook.
     lean = subprocess.run(
         [sys.executable, "-c", "import sys; print(sorted(m for m in sys.modules if 'eqa' in m))"],

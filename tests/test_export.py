@@ -111,6 +111,13 @@ def test_habitat_export_reads_back_and_replays_the_expert(tiny, tmp_path):
             view = ep["goals"][0]["view_points"][0]
             vx, vy, _ = from_habitat_position(view["position"])
             assert (vx, vy) == pytest.approx(q["target"]["pose"][:2])
+        by_spawn = {}
+        for ep in d["episodes"]:
+            g = ep["info"]["geodesic_distance"]
+            assert math.isfinite(g) and g >= 0
+            by_spawn.setdefault(ep["info"]["spawn"], []).append(g)
+        if "T10" in by_spawn and "T50" in by_spawn:  # from farther spawns, farther to go
+            assert np.mean(by_spawn["T50"]) > np.mean(by_spawn["T10"])
     assert total == sum(
         1 for q in by_id.values() for s in ("T10", "T30", "T50") if s in q["expert"]["spawns"]
     )

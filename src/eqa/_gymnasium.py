@@ -4,8 +4,11 @@ Gymnasium 1.x no longer loads plugins from the ``gymnasium.envs`` entry point, s
 ``import gymnasium as gym; gym.make("eqa/EmbodiedQA-v0")`` would need an ``import eqa.env`` that
 no convention asks for. The install puts ``eqa-gymnasium.pth`` in site-packages; it imports this
 module at start-up, which only adds a finder to ``sys.meta_path`` (no gymnasium, numpy or torch
-import). When ``gymnasium`` is first imported, the finder lets the real import run and then
-registers the env by its entry-point string, so ``eqa.env`` itself loads only on ``gym.make``.
+import). When ``gymnasium`` is imported, the finder hands the import system the real spec with
+its loader wrapped: once the module has run, the env is registered by its entry-point string
+(``eqa.env`` itself loads only on ``gym.make``) and the finder removes itself. A mere
+``importlib.util.find_spec("gymnasium")`` (libraries probing for it) runs nothing and leaves the
+finder in place.
 """
 
 from __future__ import annotations
@@ -25,21 +28,28 @@ def register(gymnasium: Any) -> None:
 
 
 class _GymnasiumFinder:
-    """A one-shot meta-path finder: the real spec of ``gymnasium``, registering after it runs."""
+    """A meta-path finder: the real spec of ``gymnasium``, registering once the module has run."""
+
+    def __init__(self) -> None:
+        self.busy = False  # inside our own lookup of the real spec
 
     def find_spec(self, name: str, path: Any = None, target: Any = None):
-        if name != "gymnasium":
+        if name != "gymnasium" or self.busy:
             return None
-        if self in sys.meta_path:
-            sys.meta_path.remove(self)
-        spec = importlib.util.find_spec(name)
+        self.busy = True
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            self.busy = False
         loader = getattr(spec, "loader", None)
         if loader is None or not hasattr(loader, "exec_module"):
             return spec
-        run = loader.exec_module
+        run, finder = loader.exec_module, self
 
         def exec_module(module: Any) -> None:
             run(module)
+            if finder in sys.meta_path:
+                sys.meta_path.remove(finder)
             try:
                 register(module)
             except Exception as e:  # never break `import gymnasium` over the plugin

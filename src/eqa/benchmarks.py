@@ -235,3 +235,69 @@ def _run_json(script: str, arg: str, env: dict[str, str | None] | None = None) -
     if proc.returncode != 0:
         return None
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def bench_rl(data, iterations: int = 3, workers: int | None = None) -> dict[str, Any]:
+    """PPO's environment steps per second (rollouts and updates), and where the time goes.
+
+    Runs ``eqa train ppo`` (cpu preset, ``iterations`` iterations) in a temporary run folder
+    from the shipped CNN, VQA and LSTM+Q-DAgger on the train questions of ``data``, then times
+    the parts of one rollout step alone: rendering a 160 px RGB frame and encoding it with the
+    CNN (one core each), the share of steps that need a new frame, the LSTM step.
+    """
+    import shutil
+    from pathlib import Path
+
+    import torch
+
+    from eqa.models.checkpoint import SHIPPED, load_encoder
+    from eqa.models.cnn import encode_rgb, inference_encoder
+    from eqa.sim.render import Renderer
+    from eqa.train.common import make_config
+    from eqa.train.ppo import PPOConfig, train_ppo
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run = Path(tmp)
+        for f in ("cnn.pt", "vqa.pt", "nav_lstm-q-dagger.pt"):
+            shutil.copy(SHIPPED / f, run / f)
+        cfg = make_config(PPOConfig, "cpu", "ppo", iterations=iterations)
+        m = train_ppo(cfg, data, run, workers=workers)
+        log = (run / "tb_ppo" / "log.txt").read_text().splitlines()
+    speeds = [float(x.split("\t")[2]) for x in log if "\tspeed/steps_per_second\t" in x]
+    shares = [float(x.split("\t")[2]) for x in log if "\tspeed/rollout_share\t" in x]
+    torch.set_num_threads(1)
+    enc, ck = load_encoder(SHIPPED / "cnn.pt")
+    size = ck["config"]["size"]
+    fast = inference_encoder(enc)
+    frames = torch.randint(0, 256, (64, size, size, 3), dtype=torch.uint8)
+    encode_rgb(fast, frames[:8])
+    t = time.perf_counter()
+    encode_rgb(fast, frames)
+    cnn_ms = (time.perf_counter() - t) / len(frames) * 1000
+    from eqa.house.generate import generate_house
+    from eqa.house.mesh import house_mesh
+
+    rng = np.random.default_rng(0)
+    house = generate_house(0, 0)
+    poses = _free_poses(house, 200, rng)
+    with Renderer(size) as r:
+        r.load(house_mesh(house))
+        r.render(*poses[0], depth=False, semantic=False)
+        t = time.perf_counter()
+        for p in poses:
+            r.render(*p, depth=False, semantic=False)
+        render_ms = (time.perf_counter() - t) / len(poses) * 1000
+    return {
+        "iterations": m["iterations"],
+        "steps": m["rollout_steps"],
+        "steps_per_second": m["steps_per_second"],
+        "steps_per_second_by_iteration": [round(s, 1) for s in speeds],
+        "rollout_share": round(float(np.mean(shares)), 3),
+        "workers": workers or os.cpu_count(),
+        "one_core": {
+            "render_rgb_ms": round(render_ms, 2),
+            "cnn_ms_per_frame": round(cnn_ms, 2),
+            "image_size": size,
+        },  # fmt: skip
+        "machine": machine(),
+    }

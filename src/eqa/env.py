@@ -275,7 +275,15 @@ class EmbodiedQAEnv(gym.Env):
                     f"(split {self.split!r}, spawns {list(self.spawns)}); see env.episodes"
                 )
             return found[0]
-        return self.episodes[int(self.np_random.integers(len(self.episodes)))]
+        pool = self.episodes
+        if "spawn" in options:
+            pool = [e for e in self.episodes if e.spawn == options["spawn"]]
+            if not pool:
+                raise ValueError(
+                    f"options['spawn'] = {options['spawn']!r}: this env's spawns are "
+                    f"{list(self.spawns)}"
+                )
+        return pool[int(self.np_random.integers(len(pool)))]
 
     # -- houses --------------------------------------------------------------------------------
 
@@ -304,12 +312,17 @@ class EmbodiedQAEnv(gym.Env):
     @property
     def house(self) -> House:
         """The house of the current episode."""
-        return self._state(self._current).house
+        return self._here().house
 
     @property
     def grid(self) -> OccupancyGrid:
         """The occupancy grid of the current episode's house."""
-        return self._state(self._current).grid
+        return self._here().grid
+
+    def _here(self) -> _HouseState:
+        if self._current is None:
+            raise RuntimeError("no episode: call reset() first (close() and pickling end one)")
+        return self._state(self._current)
 
     def _enter(self, key: Any) -> _HouseState:
         st = self._state(key)
@@ -476,8 +489,9 @@ class EmbodiedQAEnv(gym.Env):
             "d_T": float(d[-1]),
             "d_delta": float(d[0] - d[-1]),
             "d_min": float(np.nanmin(d)) if np.isfinite(d).any() else float("nan"),
-            "r_T": bool(self.rooms[-1] == self.target_room),
-            "r_e": bool(self.target_room in self.rooms),
+            # No target room (free roaming without objects): never "in the target's room".
+            "r_T": bool(self.target_room >= 0 and self.rooms[-1] == self.target_room),
+            "r_e": bool(self.target_room >= 0 and self.target_room in self.rooms),
             "stop": bool(stopped),
         }
         if self.question_record is not None:

@@ -66,3 +66,20 @@ def web(
         emit_json(r)
     else:
         console.print(r)
+
+
+@app.command()
+def rl(
+    data: str = typer.Option(..., "--data", help="Dataset folder (its train split is used)."),
+    iterations: int = typer.Option(3, "--iterations", min=1, help="PPO iterations to time."),
+    workers: int | None = typer.Option(None, "--workers", min=1, help="Rollout processes."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """PPO's environment steps per second (rollouts + updates) and the cost of one step's parts."""
+    from eqa.benchmarks import bench_rl
+
+    r = bench_rl(data, iterations, workers)
+    if as_json:
+        emit_json(r)
+    else:
+        console.print(r)

@@ -88,4 +88,4 @@ def print_short_table(res: dict) -> None:
                 for k, fmt in cols
             ),
         )
-    Console(stderr=True, width=max(console.width, 160)).print(t)
+    Console(width=max(console.width, 160)).print(t)

@@ -15,6 +15,7 @@ from eqa.cli.common import (
     console,
     emit_json,
     fail,
+    log,
     out_folder,
     progress_bar,
     user_errors,
@@ -147,12 +148,12 @@ def print_nav_table(result: dict) -> None:
                 *(f"[dim]{' / '.join(fmt(v, p) for v in PAPER[row].get(k, (None,) * 3))}[/dim]"
                   for k, _, p in cols),
             )  # fmt: skip
-    wide = Console(stderr=True, width=max(console.width, 200))
+    wide = Console(width=max(console.width, 200))
     wide.print(t)
     for note in result.get("notes", []):
         console.print(note)
     tp = result["throughput"]
-    console.print(
+    log.print(
         f"{result['seconds']:.0f} s: {tp['episodes_per_s']:.1f} episodes/s, "
         f"{tp['steps_per_s']:.0f} steps/s"
     )

@@ -10,13 +10,13 @@ import typer
 
 def default_data() -> Path:
     """The embedded default: the demo's tiny dataset on unseen houses, built on first start."""
-    from eqa.cli.common import console, progress_bar
+    from eqa.cli.common import log, progress_bar
     from eqa.data.build import build_dataset
     from eqa.data.config import load_config
 
     home = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "eqa" / "web-tiny-s1"
     if not (home / "dataset.json").exists():
-        console.print(f"building the embedded default dataset in {home} (once)")
+        log.print(f"building the embedded default dataset in {home} (once)")
         build_dataset(load_config("tiny", seed=1), home, workers=2, progress=progress_bar)
     return home
 
@@ -41,7 +41,7 @@ def web(
 
     import uvicorn
 
-    from eqa.cli.common import console, fail, user_errors
+    from eqa.cli.common import fail, log, user_errors
     from eqa.web.app import create_app
     from eqa.web.service import DriveService
 
@@ -59,7 +59,7 @@ def web(
     shown = f"[{host}]" if ":" in host else host
     print(f"eqa web: http://{shown}:{bound}/ (Drive), http://{shown}:{bound}/watch (Watch); "
           f"recording to {drive.db_path}", flush=True)  # fmt: skip
-    console.print("Ctrl-C stops the server")
+    log.print("Ctrl-C stops the server")
     config = uvicorn.Config(create_app(drive), log_level="warning", access_log=False)
     server = uvicorn.Server(config)
     try:

@@ -31,9 +31,17 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from eqa.data.format import SPLITS, DatasetRecord, QuestionRecord, house_path, load_dataset
+from eqa.data.format import (
+    SPLITS,
+    DatasetRecord,
+    QuestionRecord,
+    house_path,
+    load_dataset,
+    target_margin,
+)
 from eqa.fileio import atomic_write_bytes, atomic_write_text
 from eqa.house.gltf import export_glb, semantic_table
+from eqa.house.grid import OccupancyGrid, distance_at, target_region
 from eqa.house.model import House, load_house
 from eqa.progress import silent
 from eqa.questions.vocab import SPECIAL
@@ -123,7 +131,12 @@ def _goal(house: House, q: QuestionRecord) -> dict[str, Any]:
 def habitat_episodes(
     dataset: DatasetRecord, houses: dict[str, House], split: str
 ) -> list[dict[str, Any]]:
-    """The split's episodes in habitat's EQAEpisode layout, sorted by question id and spawn."""
+    """The split's episodes in habitat's EQAEpisode layout, sorted by question id and spawn.
+
+    ``info.geodesic_distance``: metres from the spawn to the question's target region (the
+    evaluation's d_0).
+    """
+    margin = target_margin(dataset)
     qwords, answers = vocabularies(dataset)
     qindex = {w: i for i, w in enumerate(qwords)}
     unk = qindex["<unk>"]
@@ -131,8 +144,11 @@ def habitat_episodes(
     out = []
     for hid in dataset["splits"][split]:
         house = houses[hid]
+        grid = OccupancyGrid(house)
         for q in sorted(dataset["questions"][hid], key=lambda q: q["id"]):
             ex = q["expert"]
+            t = q["target"]
+            field = grid.distance_to(target_region(grid, house, t.get("object"), t["room"], margin))
             for spawn in SPAWNS:
                 start = ex.get("spawns", {}).get(spawn)
                 if start is None:
@@ -142,13 +158,14 @@ def habitat_episodes(
                     for p, a in zip(ex["poses"][start:-1], ex["actions"][start:], strict=True)
                 ]
                 first = _pose(ex["poses"][start])
+                d0 = distance_at(field, grid, *ex["poses"][start][:2])
                 out.append(
                     {
                         "episode_id": f"{q['id']}/{spawn}",
                         "scene_id": f"{SCENES_PREFIX}/{hid}/{hid}.glb",
                         "start_position": first["position"],
                         "start_rotation": first["rotation"],
-                        "info": {"spawn": spawn, "geodesic_distance": ex["geodesic_m"],
+                        "info": {"spawn": spawn, "geodesic_distance": round(d0, 4),
                                  "question_id": q["id"], "eqa_type": q["type"]},
                         "goals": [_goal(house, q)],
                         "start_room": None,

@@ -40,10 +40,12 @@ def save_video(frames, out: str | os.PathLike, fps: float = 10.0) -> None:
             output_params=["-movflags", "+faststart"],
             ffmpeg_log_level="error",
         )
-        writer.send(None)
-        for f in padded:
-            writer.send(np.ascontiguousarray(f))
-        writer.close()
+        try:
+            writer.send(None)
+            for f in padded:
+                writer.send(np.ascontiguousarray(f))
+        finally:
+            writer.close()  # also ends the ffmpeg process when a frame fails
 
 
 def save_animation(frames, out: str | os.PathLike, frame_ms: int, mp4: bool = True) -> None:

@@ -68,7 +68,9 @@ def _groups(house: House, m: Mesh) -> list[tuple[str, dict[str, Any], np.ndarray
             "room": house.rooms[o.room].type,
             "room_id": o.room,
         }
-        out.append((f"{o.category}_{o.id}", extras, tri_inst == o.id + 1))
+        mask = tri_inst == o.id + 1
+        if mask.any():  # glTF forbids empty accessors
+            out.append((f"{o.category}_{o.id}", extras, mask))
     return out
 
 

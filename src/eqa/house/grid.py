@@ -260,3 +260,21 @@ def _shifted(f: np.ndarray, oi: int, oj: int, di: int, dj: int) -> np.ndarray:
     i0, i1 = max(0, -di), h - max(0, di)
     j0, j1 = max(0, -dj), w - max(0, dj)
     return f[i0 + oi : i1 + oi, j0 + oj : j1 + oj]
+
+
+def distance_at(field: np.ndarray, grid: OccupancyGrid, x: float, y: float) -> float:
+    """Geodesic distance at a continuous position: its cell, or the nearest finite neighbour.
+
+    The collider (exact disc) admits positions whose grid cell centre is blocked; those take the
+    smallest distance of the cells around them.
+    """
+    j, i = grid.world_to_cell(x, y)
+    d = field[i, j]
+    if np.isfinite(d):
+        return float(d)
+    for r in (1, 2):
+        win = field[max(0, i - r) : i + r + 1, max(0, j - r) : j + r + 1]
+        fin = win[np.isfinite(win)]
+        if fin.size:
+            return float(fin.min())
+    return float("inf")

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from eqa.data.format import QuestionRecord, house_path, load_dataset, target_margin
-from eqa.house.grid import GOAL_ENTRY_MARGIN, OccupancyGrid, target_region
+from eqa.house.grid import GOAL_ENTRY_MARGIN, OccupancyGrid, distance_at, target_region
 from eqa.house.mesh import Mesh, house_mesh
 from eqa.house.model import House, load_house
 from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator
@@ -102,24 +102,6 @@ class _Running:
     done: bool = False
     frames: list = field(default_factory=list)  # features seen (RL)
     warm_actions: list = field(default_factory=list)  # the warm-up's actions (RL)
-
-
-def distance_at(field: np.ndarray, grid: OccupancyGrid, x: float, y: float) -> float:
-    """Geodesic distance at a continuous position: its cell, or the nearest finite neighbour.
-
-    The collider (exact disc) admits positions whose grid cell centre is blocked; those take the
-    smallest distance of the cells around them.
-    """
-    j, i = grid.world_to_cell(x, y)
-    d = field[i, j]
-    if np.isfinite(d):
-        return float(d)
-    for r in (1, 2):
-        win = field[max(0, i - r) : i + r + 1, max(0, j - r) : j + r + 1]
-        fin = win[np.isfinite(win)]
-        if fin.size:
-            return float(fin.min())
-    return float("inf")
 
 
 def question_region(

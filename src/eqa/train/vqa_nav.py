@@ -156,6 +156,7 @@ def train_vqa_nav(
         for epoch in range(epoch0, cfg.epochs):
             model.train()
             order = torch.randperm(n, generator=gen)
+            total = 0.0
             for s in range(steps):
                 idx = order[s * cfg.batch : (s + 1) * cfg.batch]
                 ex = torch.from_numpy(
@@ -169,12 +170,14 @@ def train_vqa_nav(
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
+                total += loss.item()
                 if s % 20 == 0:
-                    log.scalar("losses/answer", loss.item(), epoch * steps + s)
+                    log.scalar("batch/answer_loss", loss.item(), epoch * steps + s)
                 adv(1)
             model.eval()
             acc = val_accuracy()
-            log.scalar("val/accuracy_on_navigator_frames", acc, epoch + 1)
+            log.epoch((epoch + 1) * steps, {"loss": total / steps},
+                      {"accuracy_on_navigator_frames": acc})  # fmt: skip
             if acc > best_acc:
                 best_acc = acc
                 best_state = {k: v.clone() for k, v in model.state_dict().items()}
