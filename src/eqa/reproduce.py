@@ -40,6 +40,7 @@ def reproduce(
     from eqa.train.common import make_config
     from eqa.train.dagger import DaggerConfig, train_dagger
     from eqa.train.nav import NavConfig, train_nav
+    from eqa.train.ppo import PPOConfig, train_ppo
     from eqa.train.rl import RLConfig, train_rl
     from eqa.train.vqa import VQAConfig, train_vqa
 
@@ -88,6 +89,10 @@ def reproduce(
     configs["dagger"] = asdict(dgcfg)
     stage("dagger", (run / "nav_lstm-q-dagger.pt").exists(),
           lambda: train_dagger(dgcfg, data, run, progress=bar))  # fmt: skip
+    pcfg = make_config(PPOConfig, preset, "ppo", seed=seed)
+    configs["ppo"] = asdict(pcfg)
+    stage("ppo", (run / "nav_lstm-q-ppo.pt").exists(),
+          lambda: train_ppo(pcfg, data, run, progress=bar))  # fmt: skip
     atomic_write_text(out / "configs.json", json.dumps(configs, indent=1))
     result: dict[str, Any] = {}
 
