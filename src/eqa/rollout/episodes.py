@@ -435,3 +435,18 @@ class RolloutWorker:
                 }
             out.append(ep)
         return out
+
+
+def run_jobs(pool, jobs: list[HouseJob], weights: dict[str, dict]) -> list[Episode]:
+    """Run ``jobs`` in a pool of :class:`RolloutWorker` s with the rows' current ``weights``.
+
+    Jobs are dealt round-robin, one bundle per worker (the weights cross once per worker);
+    the episodes come back in job order whatever the number of workers.
+    """
+    n_b = min(pool.workers, len(jobs))
+    bundles = [{"weights": weights, "jobs": jobs[w::n_b]} for w in range(n_b)]
+    done: list[list[Episode]] = [[] for _ in jobs]
+    for w, res in enumerate(pool.imap(RolloutWorker.run_bundle, bundles)):
+        for k, (eps, _) in zip(range(w, len(jobs), n_b), res, strict=True):
+            done[k] = eps
+    return [e for eps in done for e in eps]

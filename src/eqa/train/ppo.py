@@ -34,7 +34,7 @@ from eqa.models.cnn import Encoder
 from eqa.models.nav import LSTMNav
 from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
-from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker
+from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker, run_jobs
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 from eqa.train.rl import episode_rewards
 
@@ -267,13 +267,7 @@ def train_ppo(
             weights = {ROW: {k: v.detach().clone() for k, v in ac.actor.state_dict().items()}}
             for k, j in enumerate(jobs):  # a sampling seed per job
                 j.seed = (cfg.seed * 100_003 + it) * 1_000 + k
-            n_b = min(pool.workers, len(jobs))
-            bundles = [{"weights": weights, "jobs": jobs[w::n_b]} for w in range(n_b)]
-            done: list[Any] = [None] * len(jobs)
-            for w, res in enumerate(pool.imap(RolloutWorker.run_bundle, bundles)):
-                for k, (eps, _) in zip(range(w, len(jobs), n_b), res, strict=True):
-                    done[k] = eps
-            episodes = [e for eps in done for e in eps if e.record["frames"] is not None]
+            episodes = [e for e in run_jobs(pool, jobs, weights) if e.record["frames"] is not None]
             t_roll = time.perf_counter() - t0
             batch = episode_batch(episodes, cfg)
             ac.train()

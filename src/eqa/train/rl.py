@@ -32,7 +32,7 @@ from eqa.models.cnn import Encoder
 from eqa.models.nav import Hierarchy, pacman_logprobs
 from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
-from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker
+from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker, run_jobs
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 
 LEVELS = (10, 20, 30, 40, 50)
@@ -208,13 +208,7 @@ def train_rl(
             weights = {ROW: {k: v.detach().clone() for k, v in model.state_dict().items()}}
             for k, j in enumerate(jobs):  # a sampling seed per job (house and spawn)
                 j.sample, j.record, j.seed = True, True, (cfg.seed * 100_003 + it) * 1_000 + k
-            n_b = min(pool.workers, len(jobs))
-            bundles = [{"weights": weights, "jobs": jobs[w::n_b]} for w in range(n_b)]
-            done = [None] * len(jobs)
-            for w, res in enumerate(pool.imap(RolloutWorker.run_bundle, bundles)):
-                for k, (eps, _) in zip(range(w, len(jobs), n_b), res, strict=True):
-                    done[k] = eps
-            episodes = [e for eps in done for e in eps]  # in job order, whatever the workers
+            episodes = run_jobs(pool, jobs, weights)
             episodes = [e for e in episodes if e.record["frames"] is not None]
             steps += sum(len(e.actions) for e in episodes)
             loss, returns, mean_g = policy_loss(model, episodes, cfg, state["baseline"])
