@@ -133,7 +133,7 @@ def train_presets() -> tuple[str, ...]:
 
 
 def dataset_presets() -> tuple[str, ...]:
-    """The presets of eqa/configs/datasets.toml (tiny, eqa-v1, eqa-full)."""
+    """The presets of eqa/configs/datasets.toml (tiny, eqa-v1, eqa-full, eqa-10k)."""
     return _preset_names("datasets.toml")
 
 

@@ -33,7 +33,7 @@ def build(
     out: Path = typer.Option(
         ..., "--out", callback=out_folder, help="Folder for houses/, work/ and dataset.json."
     ),
-    preset: str = choice("eqa-v1", "--preset", dataset_presets, "tiny, eqa-v1 or eqa-full."),
+    preset: str = choice("eqa-v1", "--preset", dataset_presets, "tiny, eqa-v1, eqa-full or eqa-10k."),
     seed: int = typer.Option(
         0, "--seed", min=0, help="Seed of houses, questions and expert sources."
     ),
