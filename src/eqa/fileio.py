@@ -110,6 +110,8 @@ def locked(arg: str, what: str) -> Callable:
 
         @functools.wraps(fn)
         def wrapper(*args, **kwargs):
+            if os.environ.get("RANK", "0") != "0":  # torchrun: rank 0 writes, and holds the lock
+                return fn(*args, **kwargs)
             folder = sig.bind(*args, **kwargs).arguments[arg]
             with folder_lock(folder, what):
                 return fn(*args, **kwargs)

@@ -11,13 +11,22 @@ the same keyword arguments and calls a method of it for each job::
 Rendering holds an EGL context per process, and PyTorch runs one thread per worker, so two
 workers keep both cores of a small machine busy. ``workers=1`` builds the worker in this process
 and runs everything here (for tests and debugging); results come back in job order either way.
+
+Past one machine, :func:`use_ray` (the commands' ``--ray auto`` or ``--ray HOST:PORT``) makes every
+pool of this process a set of Ray actors, one per CPU of the cluster, each holding its own
+worker: the same jobs, the same results in the same order, whichever backend and however many
+nodes run them (every job carries its own seed). A job whose actor dies with its node is run
+again on another one. Without ``use_ray`` nothing here imports Ray.
 """
 
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
 import os
 import signal
+import sys
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, Generic, TypeVar
 
@@ -32,6 +41,70 @@ _worker: Any = None
 _failed: BaseException | None = None
 
 
+_log = logging.getLogger(__name__)
+
+# The Ray cluster this process's pools run on (set by use_ray), or None for local processes.
+_ray_address: str | None = None
+# How many times a job is started on a new actor after the one running it died.
+RAY_JOB_RETRIES = 3
+
+
+def use_ray(address: str) -> str:
+    """Run this process's pools on the Ray cluster at ``address``; returns what joined.
+
+    ``address``: ``"auto"`` (the cluster in ``RAY_ADDRESS``, else the one ``ray start`` began on
+    this machine) or ``"HOST:PORT"`` (a head node's GCS address). The cluster's nodes need this
+    package installed and the data folders at the same paths (a shared file system).
+
+    Raises:
+        ValueError: Ray is not installed, or no cluster answers at ``address``.
+    """
+    global _ray_address
+    try:
+        import ray
+    except ImportError:
+        raise ValueError(
+            "--ray needs Ray: pip install 'eqa[ray]' (or leave --ray out to use local processes)"
+        ) from None
+    if not ray.is_initialized():
+        _reachable(os.environ.get("RAY_ADDRESS") or address if address == "auto" else address)
+        try:
+            ray.init(address=address, logging_level="warning", configure_logging=True)
+        except ConnectionError as e:
+            raise ValueError(
+                f"no Ray cluster at {address!r} ({e}); start one with `ray start --head` "
+                "(and `ray start --address HEAD:6379` on the other machines), or set RAY_ADDRESS"
+            ) from None
+    _ray_address = address
+    nodes = [n for n in ray.nodes() if n["Alive"]]
+    return f"Ray cluster {address}: {len(nodes)} nodes, {ray_cpus()} CPUs"
+
+
+def _reachable(address: str) -> None:
+    """Fail fast where no head node listens at HOST:PORT (Ray itself retries for minutes)."""
+    import socket
+
+    if address == "auto":
+        return  # Ray looks for this machine's cluster itself, and says quickly if there is none
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        raise ValueError(f"--ray {address!r}: give auto or HOST:PORT (the head's, default 6379)")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as e:
+        raise ValueError(
+            f"no Ray head node answers at {address} ({e.strerror or e}); start one there with "
+            "`ray start --head`, or check the address `ray start` printed"
+        ) from None
+
+
+def ray_cpus() -> int:
+    """CPUs of the joined Ray cluster (one actor each)."""
+    import ray
+
+    return max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+
 def default_workers() -> int:
     """One worker per available core, at most 8."""
     try:
@@ -41,15 +114,20 @@ def default_workers() -> int:
     return max(1, min(8, n))
 
 
-def _start(factory: Callable[..., Any], kwargs: dict[str, Any]) -> None:
-    import torch
+def _one_thread() -> None:
+    """One PyTorch thread per worker, where the worker's module uses torch (imported by then)."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
 
+
+def _start(factory: Callable[..., Any], kwargs: dict[str, Any]) -> None:
     global _worker
     # The parent handles Ctrl-C and terminates the pool; workers must not print tracebacks.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
     global _failed
-    torch.set_num_threads(1)
+    _one_thread()
     try:
         _worker = factory(**kwargs)
     except Exception as e:  # noqa: BLE001 - handed to the parent by the first job
@@ -78,14 +156,22 @@ def _call(task: tuple[Callable[[Any, Any], Any], Any]) -> Any:
 
 
 class WorkerPool(Generic[W]):
-    """``workers`` processes, each with its own ``factory(**kwargs)``, reused for many jobs."""
+    """``workers`` processes, each with its own ``factory(**kwargs)``, reused for many jobs.
+
+    After :func:`use_ray`, one Ray actor per cluster CPU instead (``workers`` is this machine's
+    count and is not used).
+    """
 
     def __init__(self, workers: int, factory: Callable[..., W], **kwargs: Any):
         """``workers`` <= 1: no processes; one worker is built here and jobs run here."""
         self.workers = max(1, workers)
         self.local: W | None = None
         self.pool = None
-        if self.workers == 1:
+        self.ray: _RayActors | None = None
+        if _ray_address is not None:
+            self.workers = ray_cpus()
+            self.ray = _RayActors(self.workers, factory, kwargs)
+        elif self.workers == 1:
             self.local = factory(**kwargs)
         else:
             ctx = mp.get_context("spawn")
@@ -93,12 +179,17 @@ class WorkerPool(Generic[W]):
 
     def imap(self, method: Callable[[W, J], R], jobs: Iterable[J]) -> Iterator[R]:
         """``method(worker, job)`` for every job, results in job order."""
+        if self.ray is not None:
+            return self.ray.imap(method, jobs)
         if self.pool is None:
             return (method(self.local, j) for j in jobs)
         return self.pool.imap(_call, [(method, j) for j in jobs], chunksize=1)
 
     def close(self) -> None:
         """Stop the processes (or close the in-process worker, releasing its renderer)."""
+        if self.ray is not None:
+            self.ray.close()
+            self.ray = None
         if self.pool is not None:
             self.pool.terminate()
             self.pool.join()
@@ -125,3 +216,83 @@ def imap(
     jobs = list(jobs)
     with WorkerPool(min(workers, max(1, len(jobs))), factory, **kwargs) as pool:
         yield from pool.imap(method, jobs)
+
+
+# -- the Ray backend ------------------------------------------------------------------------------
+
+
+class _RayWorker:
+    """The body of one Ray actor: a worker built as a pool process builds it."""
+
+    def __init__(self, factory: Callable[..., Any], kwargs: dict[str, Any]):
+        _one_thread()
+        self.worker, self.failed = None, None
+        try:
+            self.worker = factory(**kwargs)
+        except Exception as e:  # noqa: BLE001 - raised by the first job, as in the local pool
+            self.failed = e
+
+    def call(self, method: Callable[[Any, Any], Any], job: Any) -> Any:
+        if self.failed is not None:
+            raise self.failed
+        return method(self.worker, job)
+
+    def close(self) -> None:
+        if hasattr(self.worker, "close"):
+            self.worker.close()
+
+
+class _RayActors:
+    """``n`` actors spread over the cluster's nodes; jobs go to whichever actor is free."""
+
+    def __init__(self, n: int, factory: Callable[..., Any], kwargs: dict[str, Any]):
+        import ray
+
+        actor = ray.remote(num_cpus=1, max_restarts=0, scheduling_strategy="SPREAD")(_RayWorker)
+        self.actors = [actor.remote(factory, kwargs) for _ in range(n)]
+
+    def imap(self, method: Callable[[Any, Any], Any], jobs: Iterable[Any]) -> Iterator[Any]:
+        """Results in job order; a job whose actor died is queued again for the others."""
+        import ray
+        from ray.exceptions import RayActorError, RayTaskError
+
+        jobs = list(jobs)
+        queue = deque(range(len(jobs)))
+        idle = list(self.actors)
+        running: dict[Any, tuple[Any, int]] = {}  # result ref -> (actor, job index)
+        done: dict[int, Any] = {}
+        retries = [0] * len(jobs)
+        first = 0  # the next result to hand out
+        while first < len(jobs):
+            while idle and queue:
+                a, k = idle.pop(), queue.popleft()
+                running[a.call.remote(method, jobs[k])] = (a, k)
+            if not running:
+                raise RuntimeError("every Ray worker of this pool died; is the cluster up?")
+            (ref,), _ = ray.wait(list(running), num_returns=1)
+            a, k = running.pop(ref)
+            try:
+                done[k] = ray.get(ref)
+                idle.append(a)
+            except RayTaskError as e:  # the job itself raised: as a local pool would
+                raise (e.cause if isinstance(e.cause, BaseException) else e) from None
+            except RayActorError:  # its node died (or the process was killed): run it elsewhere
+                self.actors.remove(a)
+                _log.warning(
+                    "a Ray worker died; job %d of %d runs again (%d workers left)",
+                    k, len(jobs), len(self.actors),
+                )  # fmt: skip
+                retries[k] += 1
+                if retries[k] > RAY_JOB_RETRIES:
+                    raise RuntimeError(f"job {k} lost its Ray worker {retries[k]} times") from None
+                queue.appendleft(k)
+            while first in done:
+                yield done.pop(first)
+                first += 1
+
+    def close(self) -> None:
+        import ray
+
+        for a in self.actors:
+            ray.kill(a)
+        self.actors = []

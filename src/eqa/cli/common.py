@@ -20,8 +20,10 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-console = Console()  # stdout: the result
-log = Console(stderr=True)  # stderr: progress, status, errors
+# Under torchrun only rank 0 prints (every rank runs the same command).
+_QUIET = os.environ.get("RANK", "0") != "0"
+console = Console(quiet=_QUIET)  # stdout: the result
+log = Console(stderr=True, quiet=_QUIET)  # stderr: progress, status, errors
 for _c in (console, log):
     if not _c.is_terminal:
         _c.width = max(_c.width, 120)  # logs and pipes: keep tables readable
@@ -80,6 +82,30 @@ def finite(value: float | None) -> float | None:
     if value is not None and not math.isfinite(value):
         raise typer.BadParameter(f"must be a finite number, got {value}")
     return value
+
+
+def _join_ray(value: str | None) -> str | None:
+    if value is None:
+        return None
+    from eqa.parallel import use_ray
+
+    try:
+        log.print(use_ray(value))
+    except ValueError as e:
+        raise typer.BadParameter(str(e)) from None
+    return value
+
+
+def ray_option() -> Any:
+    """``--ray auto|HOST:PORT``: this command's worker processes become Ray actors."""
+    return typer.Option(
+        None,
+        "--ray",
+        metavar="auto|HOST:PORT",
+        callback=_join_ray,
+        help="Run the workers on a Ray cluster: auto (RAY_ADDRESS, else the `ray start` of this "
+        "machine) or a head node's HOST:PORT. Results are the same as without it.",
+    )
 
 
 def user_errors() -> tuple[type[BaseException], ...]:

@@ -20,6 +20,7 @@ from eqa.cli.common import (
     out_file,
     out_folder,
     progress_bar,
+    ray_option,
     user_errors,
 )
 
@@ -33,7 +34,9 @@ def build(
     out: Path = typer.Option(
         ..., "--out", callback=out_folder, help="Folder for houses/, work/ and dataset.json."
     ),
-    preset: str = choice("eqa-v1", "--preset", dataset_presets, "tiny, eqa-v1, eqa-full or eqa-10k."),
+    preset: str = choice(
+        "eqa-v1", "--preset", dataset_presets, "tiny, eqa-v1, eqa-full or eqa-10k."
+    ),
     seed: int = typer.Option(
         0, "--seed", min=0, help="Seed of houses, questions and expert sources."
     ),
@@ -47,6 +50,7 @@ def build(
         help="Target region around the object, metres (preset's).",
     ),
     workers: int = typer.Option(min(2, os.cpu_count() or 1), "--workers", min=1),
+    ray: str | None = ray_option(),
 ) -> None:
     """Build (or resume) a dataset; a rerun reuses every finished stage."""
     from eqa.data.build import build_dataset

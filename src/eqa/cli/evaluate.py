@@ -18,6 +18,7 @@ from eqa.cli.common import (
     log,
     out_folder,
     progress_bar,
+    ray_option,
     user_errors,
 )
 
@@ -102,6 +103,7 @@ def nav(
         help="Answer with CKPT/vqa-nav.pt (`eqa train vqa-nav`) for every row but the expert's.",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+    ray: str | None = ray_option(),
 ) -> None:
     """The paper's table: navigate from T-10 / T-30 / T-50, then answer from the last 5 frames."""
     from eqa.evaluate.nav import eval_nav, write_results

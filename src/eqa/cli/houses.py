@@ -15,6 +15,7 @@ from eqa.cli.common import (
     out_file,
     out_folder,
     progress_bar,
+    ray_option,
     user_errors,
 )
 from eqa.house.model import HouseFormatError, load_house
@@ -42,6 +43,7 @@ def generate(
         min(2, os.cpu_count() or 1), "--workers", min=1, help="Worker processes."
     ),
     force: bool = typer.Option(False, "--force", help="Regenerate files that already exist."),
+    ray: str | None = ray_option(),
 ) -> None:
     """Generate N houses; a rerun keeps finished files and writes only the missing ones."""
     from eqa.house.generate import write_houses

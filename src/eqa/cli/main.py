@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from eqa.cli import bench, dataset, demo, evaluate, houses, sim, train, web
-from eqa.cli.common import choice, out_folder, train_presets
+from eqa.cli.common import choice, out_folder, ray_option, train_presets
 
 app = typer.Typer(
     help="Embodied Question Answering on procedurally generated houses, on a CPU.",
@@ -55,6 +55,7 @@ def reproduce(
     seed: int = typer.Option(0, "--seed", min=0),
     houses: int | None = typer.Option(None, "--houses", min=3, help="Override the house count."),
     as_json: bool = typer.Option(False, "--json", help="Print the table's JSON on stdout."),
+    ray: str | None = ray_option(),
 ) -> None:
     """Every stage from houses to the paper's table, resumable; writes OUT/table.md and .json."""
     from eqa.cli.common import console, emit_json, fail, log, progress_bar, user_errors

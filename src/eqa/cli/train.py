@@ -18,6 +18,7 @@ from eqa.cli.common import (
     log,
     out_folder,
     progress_bar,
+    ray_option,
     train_presets,
     user_errors,
 )
@@ -118,6 +119,7 @@ def nav(
     seed: int = typer.Option(0, "--seed", min=0),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+    ray: str | None = ray_option(),
 ) -> None:
     """Imitation learning of a navigator on the expert paths; writes RUN/nav_MODEL.pt."""
     from eqa.train.common import make_config
@@ -150,6 +152,7 @@ def rl(
         None, "--workers", min=1, help="Rollout processes (one per core)."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+    ray: str | None = ray_option(),
 ) -> None:
     """REINFORCE fine-tuning of PACMAN with live rollouts; writes RUN/nav_pacman-rl.pt."""
     from eqa.train.common import make_config
@@ -183,6 +186,7 @@ def ppo(
         None, "--workers", min=1, help="Rollout processes (one per core)."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+    ray: str | None = ray_option(),
 ) -> None:
     """Recurrent PPO (GAE, clipped ratio) of LSTM+Q from its best imitation weights."""
     from eqa.train.common import make_config
@@ -216,6 +220,7 @@ def dagger(
         None, "--workers", min=1, help="Rollout processes (one per core)."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+    ray: str | None = ray_option(),
 ) -> None:
     """DAgger on LSTM+Q with the exact expert's labels; writes RUN/nav_lstm-q-dagger.pt."""
     from eqa.train.common import make_config
@@ -249,6 +254,7 @@ def vqa_nav(
         None, "--workers", min=1, help="Rollout processes (one per core)."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+    ray: str | None = ray_option(),
 ) -> None:
     """Fine-tune the VQA on navigators' own last frames; writes RUN/vqa-nav.pt."""
     from eqa.train.common import make_config

@@ -6,7 +6,6 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 from collections.abc import Callable
 from dataclasses import replace
@@ -21,6 +20,7 @@ from eqa.house.floorplan import sample_floorplan
 from eqa.house.grid import OccupancyGrid
 from eqa.house.model import Door, House, HouseFormatError, HouseObject, Room, load_house, save_house
 from eqa.house.placement import RoomPlacer
+from eqa.parallel import imap
 from eqa.params import WORLD
 
 GENERATOR_VERSION = 1
@@ -162,8 +162,15 @@ def house_filename(seed: int, index: int) -> str:
     return f"s{seed}_{index:05d}.json"
 
 
-def _write_one(args: tuple[int, int, str, bool]) -> str:
-    seed, index, out, force = args
+class HouseWriter:
+    """The worker of :func:`write_houses` (it holds nothing: a house is ~14 ms of Python)."""
+
+    def write(self, job: tuple[int, int, str, bool]) -> str:
+        """Write house ``index`` of ``seed`` into ``out``: "written", "kept" or "regenerated"."""
+        return _write_one(*job)
+
+
+def _write_one(seed: int, index: int, out: str, force: bool) -> str:
     path = Path(out) / house_filename(seed, index)
     house = generate_house(seed, index)  # cheap (~14 ms): every existing file is checked
     if not force and path.exists():
@@ -203,17 +210,8 @@ def write_houses(
     Path(out).mkdir(parents=True, exist_ok=True)
     jobs = [(seed, i, str(out), force) for i in range(n)]
     counts = {"written": 0, "kept": 0, "regenerated": 0}
-    if workers <= 1:
-        results = map(_write_one, jobs)
-        for r in results:
-            counts[r] += 1
-            if progress:
-                progress(1)
-        return counts
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(workers) as pool:
-        for r in pool.imap_unordered(_write_one, jobs, chunksize=8):
-            counts[r] += 1
-            if progress:
-                progress(1)
+    for r in imap(HouseWriter.write, jobs, workers, HouseWriter):
+        counts[r] += 1
+        if progress:
+            progress(1)
     return counts

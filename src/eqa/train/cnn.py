@@ -25,6 +25,7 @@ from eqa.models.checkpoint import save_checkpoint
 from eqa.models.cnn import OUTPUT_STRIDE, MultitaskCNN
 from eqa.progress import silent
 from eqa.train.common import Logger, resume, save_last, seed_everything
+from eqa.train.distributed import ranks
 
 DEPTH_CLIP = 10.0  # m: depth targets beyond this (and the sky) are clipped
 
@@ -64,6 +65,9 @@ def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray):
     depth = torch.from_numpy(arrays["depth"][idx].astype(np.float32)).clamp(max=DEPTH_CLIP)
     depth = F.avg_pool2d(depth[:, None], k)[:, 0]
     return rgb, seg, depth
+
+
+LOSS_TERMS = ("total", "seg", "depth", "rgb")  # the keys of losses()
 
 
 def losses(model: MultitaskCNN, rgb, seg, depth, cfg: CNNConfig) -> dict[str, torch.Tensor]:
@@ -121,36 +125,38 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     data_dir, run_dir = Path(data_dir), Path(run_dir)
     dataset = load_dataset(data_dir)
     cache = data_dir / "cache"
-    bar = progress or silent
-    with bar("render train frames", cfg.train_frames) as adv:
-        train = build_frames(
-            data_dir,
-            dataset,
-            "train",
-            cfg.train_frames,
-            cfg.size,
-            cfg.seed,
-            cache / f"frames_train_{cfg.size}_{cfg.train_frames}_{cfg.seed}",
-            adv,
-        )
-    with bar("render val frames", cfg.val_frames) as adv:
-        val = build_frames(
-            data_dir,
-            dataset,
-            "val",
-            cfg.val_frames,
-            cfg.size,
-            cfg.seed + 1,
-            cache / f"frames_val_{cfg.size}_{cfg.val_frames}_{cfg.seed}",
-            adv,
-        )
+    r = ranks()  # torchrun: this rank's share of every batch (eqa.train.distributed)
+    bar = (progress if r.main else None) or silent
+    with r.main_first():  # rank 0 renders the frame caches, the others read them
+        with bar("render train frames", cfg.train_frames) as adv:
+            train = build_frames(
+                data_dir,
+                dataset,
+                "train",
+                cfg.train_frames,
+                cfg.size,
+                cfg.seed,
+                cache / f"frames_train_{cfg.size}_{cfg.train_frames}_{cfg.seed}",
+                adv,
+            )
+        with bar("render val frames", cfg.val_frames) as adv:
+            val = build_frames(
+                data_dir,
+                dataset,
+                "val",
+                cfg.val_frames,
+                cfg.size,
+                cfg.seed + 1,
+                cache / f"frames_val_{cfg.size}_{cfg.val_frames}_{cfg.seed}",
+                adv,
+            )
     gen = seed_everything(cfg.seed)
     model = MultitaskCNN(len(SEMANTIC_NAMES))
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     last = run_dir / "cnn_last.pt"
     ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"])
     epoch0 = ck["epoch"] if ck else 0
-    log = Logger(run_dir / "tb_cnn", cfg, ("val/seg_miou", "val/depth_abs_error_m"))
+    log = Logger(run_dir / "tb_cnn", cfg, ("val/seg_miou", "val/depth_abs_error_m"), active=r.main)
     steps_per_epoch = int(np.ceil(cfg.train_frames / cfg.batch))
     t0 = time.perf_counter()
     metrics: dict[str, float] = {}
@@ -160,36 +166,49 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
             sums: dict[str, float] = {}
             for s in range(steps_per_epoch):
                 idx = np.sort(order[s * cfg.batch : (s + 1) * cfg.batch])
-                loss = losses(model, *_batch(train, idx), cfg)
+                mine = r.shard(idx)
                 opt.zero_grad()
-                loss["total"].backward()
+                values = dict.fromkeys(LOSS_TERMS, 0.0)
+                if len(mine):
+                    loss = losses(model, *_batch(train, mine), cfg)
+                    (loss["total"] * r.weight(len(mine), len(idx))).backward()
+                    values = {k: v.item() * len(mine) for k, v in loss.items()}
+                r.average_gradients(model)
                 opt.step()
+                values = {k: r.total(v) / len(idx) for k, v in values.items()}
                 step = epoch * steps_per_epoch + s
-                for k, v in loss.items():
-                    sums[f"loss_{k}"] = sums.get(f"loss_{k}", 0.0) + v.item() / steps_per_epoch
+                for k, v in values.items():
+                    sums[f"loss_{k}"] = sums.get(f"loss_{k}", 0.0) + v / steps_per_epoch
                 if s % 20 == 0:
-                    for k, v in loss.items():
-                        log.scalar(f"batch/loss_{k}", v.item(), step)
+                    for k, v in values.items():
+                        log.scalar(f"batch/loss_{k}", v, step)
                 adv(1)
             metrics = evaluate_cnn(model, val)
             log.epoch((epoch + 1) * steps_per_epoch, sums, metrics)
-            save_last(last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"])
+            if r.main:
+                save_last(
+                    last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"]
+                )
     if not metrics:
         metrics = evaluate_cnn(model, val)
     metrics["train_seconds"] = round(time.perf_counter() - t0, 1)
     metrics["frames_per_second"] = round(
         (cfg.epochs - epoch0) * cfg.train_frames / max(metrics["train_seconds"], 1e-9), 1
     )
-    save_checkpoint(
-        run_dir / "cnn.pt",
-        kind="cnn",
-        model=model.state_dict(),
-        config=cfg,
-        dataset=dataset["fingerprint"],
-        metrics=metrics,
-    )
-    save_predictions(model, val, run_dir / "cnn_predictions.png")
+    if r.world > 1:
+        metrics["ranks"] = r.world
+    if r.main:
+        save_checkpoint(
+            run_dir / "cnn.pt",
+            kind="cnn",
+            model=model.state_dict(),
+            config=cfg,
+            dataset=dataset["fingerprint"],
+            metrics=metrics,
+        )
+        save_predictions(model, val, run_dir / "cnn_predictions.png")
     log.close()
+    r.barrier()  # every rank returns once the checkpoint is written
     return metrics
 
 

@@ -108,8 +108,13 @@ class Logger:
     :meth:`epoch` to put a stage's train and val numbers at the same step.
     """
 
-    def __init__(self, folder: str | os.PathLike, config: Any = None, metrics: tuple = ()):
-        """Log into ``folder`` (created)."""
+    def __init__(
+        self, folder: str | os.PathLike, config: Any = None, metrics: tuple = (), active=True
+    ):
+        """Log into ``folder`` (created); ``active=False`` logs nothing (torchrun ranks > 0)."""
+        self.active = active
+        if not active:
+            return
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         try:
@@ -142,6 +147,8 @@ class Logger:
 
     def scalar(self, tag: str, value: float, step: int) -> None:
         """Record ``tag`` = ``value`` at ``step``."""
+        if not self.active:
+            return
         if self.tb is not None:
             self.tb.add_scalar(tag, value, step)
         self.text.write(f"{step}\t{tag}\t{value:.6g}\n")
@@ -155,6 +162,8 @@ class Logger:
 
     def close(self) -> None:
         """Flush and close."""
+        if not self.active:
+            return
         if self.tb is not None:
             self.tb.close()
         self.text.close()

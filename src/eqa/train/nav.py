@@ -37,6 +37,7 @@ from eqa.models.nav import (
 from eqa.progress import silent
 from eqa.questions.vocab import question_tokens
 from eqa.train.common import Logger, resume, save_last, seed_everything
+from eqa.train.distributed import ranks
 
 
 @dataclass(frozen=True)
@@ -153,7 +154,10 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
         raise FileNotFoundError(f"{cnn}: train the CNN first (`eqa train cnn --run {run_dir}`)")
     if cfg.max_window > WINDOW - (N_FRAMES - 1):
         raise ValueError(f"max_window must be <= {WINDOW - N_FRAMES + 1}, got {cfg.max_window}")
-    feats, ids, enc_key = path_features(data_dir, cnn, progress)
+    r = ranks()  # torchrun: this rank's share of every batch (eqa.train.distributed)
+    progress = progress if r.main else None
+    with r.main_first():  # rank 0 fills the feature cache, the others read it
+        feats, ids, enc_key = path_features(data_dir, cnn, progress)
     train, val = (PathData(dataset, feats, ids, s) for s in ("train", "val"))
     if len(train) == 0 or len(val) == 0:
         raise ValueError("the dataset needs questions in both train and val splits")
@@ -166,7 +170,7 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"], encoder=enc_key)
     if ck:
         epoch0, best, best_state = ck["epoch"], ck["best"], ck["best_state"]
-    log = Logger(run_dir / f"tb_{name}", cfg, ("val/loss", "val/accuracy"))
+    log = Logger(run_dir / f"tb_{name}", cfg, ("val/loss", "val/accuracy"), active=r.main)
     steps = int(np.ceil(len(train) / cfg.batch))
     reactive = cfg.model.startswith("reactive")
     val_windows = torch.full((len(val),), 55)  # T-50 and the 5 warm-up steps
@@ -182,17 +186,22 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
             sums = {"loss": 0.0, "accuracy": 0.0}
             for s in range(steps):
                 idx = order[s * cfg.batch : (s + 1) * cfg.batch]
-                loss, m = nav_loss(
-                    model, cfg.model, train.batch(idx, windows[idx], reactive), cfg.stop_weight
-                )
+                mine = r.shard(idx)
                 opt.zero_grad()
-                loss.backward()
+                lsum = asum = 0.0
+                if len(mine):
+                    batch = train.batch(mine, windows[mine], reactive)
+                    loss, m = nav_loss(model, cfg.model, batch, cfg.stop_weight)
+                    (loss * r.weight(len(mine), len(idx))).backward()
+                    lsum, asum = loss.item() * len(mine), m["accuracy"] * len(mine)
+                r.average_gradients(model)
                 opt.step()
-                sums["loss"] += loss.item() * len(idx)
-                sums["accuracy"] += m["accuracy"] * len(idx)
+                lsum, asum = r.total(lsum), r.total(asum)
+                sums["loss"] += lsum
+                sums["accuracy"] += asum
                 if s % 20 == 0:
-                    log.scalar("batch/imitation_loss", loss.item(), epoch * steps + s)
-                    log.scalar("batch/accuracy", m["accuracy"], epoch * steps + s)
+                    log.scalar("batch/imitation_loss", lsum / len(idx), epoch * steps + s)
+                    log.scalar("batch/accuracy", asum / len(idx), epoch * steps + s)
                 adv(1)
             model.eval()
             with torch.no_grad():
@@ -212,18 +221,23 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
             if v["loss"] < best:
                 best, val_metrics = v["loss"], v
                 best_state = {k: x.clone() for k, x in model.state_dict().items()}
-            save_last(
-                last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"],
-                encoder=enc_key, best=best, best_state=best_state,
-            )  # fmt: skip
+            if r.main:
+                save_last(
+                    last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"],
+                    encoder=enc_key, best=best, best_state=best_state,
+                )  # fmt: skip
     assert best_state is not None  # every epoch's val loss is finite or the run fails earlier
     model.load_state_dict(best_state)
     metrics = {"val_loss": best, **{f"val_{k}": x for k, x in val_metrics.items() if k != "loss"}}
     metrics["train_seconds"] = round(time.perf_counter() - t0, 1)
-    save_checkpoint(
-        run_dir / f"{name}.pt", kind=f"nav:{cfg.model}", model=model.state_dict(), config=cfg,
-        dataset=dataset["fingerprint"], encoder=enc_key, feature_dim=int(feats.shape[-1]),
-        vocab_size=len(dataset["vocab"]["questions"]), metrics=metrics,
-    )  # fmt: skip
+    if r.world > 1:
+        metrics["ranks"] = r.world
+    if r.main:
+        save_checkpoint(
+            run_dir / f"{name}.pt", kind=f"nav:{cfg.model}", model=model.state_dict(), config=cfg,
+            dataset=dataset["fingerprint"], encoder=enc_key, feature_dim=int(feats.shape[-1]),
+            vocab_size=len(dataset["vocab"]["questions"]), metrics=metrics,
+        )  # fmt: skip
     log.close()
+    r.barrier()  # every rank returns once the checkpoint is written
     return metrics
