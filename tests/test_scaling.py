@@ -6,6 +6,7 @@ itself is tests/ray_scenario.py.
 """
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -89,3 +90,45 @@ def test_ray_flag_names_a_missing_cluster(tmp_path):
     assert r.exit_code == 2
     assert "no Ray head node answers at 127.0.0.1:1" in r.output and "ray start --head" in r.output
     assert not (tmp_path / "h").exists()
+
+
+def _torchrun(*args: str) -> subprocess.CompletedProcess:
+    # gloo on loopback only; `--` keeps torchrun's own options from matching eqa's (--run).
+    env = {**os.environ, "GLOO_SOCKET_IFNAME": "lo", "OMP_NUM_THREADS": "1"}
+    cmd = [str(Path(sys.executable).with_name("torchrun")), "--standalone", "--nproc-per-node",
+           "2", "-m", "eqa", "--", *args]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+
+
+def test_torchrun_two_ranks_train_like_one_process_with_the_same_global_batch(
+    tiny, tiny_run, tmp_path
+):
+    from eqa.models.checkpoint import load_checkpoint
+
+    one, two = tmp_path / "one", tmp_path / "two"
+    for run in (one, two):
+        run.mkdir()
+        shutil.copy(tiny_run / "cnn.pt", run / "cnn.pt")
+    nav = ["train", "nav", "--data", str(tiny), "--preset", "tiny", "--model", "lstm-q"]
+    r = runner.invoke(app, [*nav, "--run", str(one)])
+    assert r.exit_code == 0, r.output
+    r = _torchrun(*nav, "--run", str(two))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.count("val loss") == 1  # rank 0 alone reports
+    a, b = (load_checkpoint(run / "nav_lstm-q.pt")["metrics"] for run in (one, two))
+    assert b["ranks"] == 2
+    # Same weights at the start, the same 8-path batches split 4 + 4, gradients averaged: after
+    # 12 steps the val loss differs only by how each rank's loss weights its own valid steps.
+    assert abs(a["val_loss"] - b["val_loss"]) < 0.02 * a["val_loss"], (a, b)
+    # Rank 0 alone wrote the run folder: one log, one TensorBoard run.
+    assert len(list((two / "tb_nav_lstm-q").glob("events.out.tfevents.*"))) == 1
+
+    # A second launch resumes from rank 0's last checkpoint: nothing left to train, same result.
+    r = _torchrun(*nav, "--run", str(two))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert load_checkpoint(two / "nav_lstm-q.pt")["metrics"]["val_loss"] == b["val_loss"]
+
+    # The CNN under torchrun too, from the frames cache the tiny run filled.
+    r = _torchrun("train", "cnn", "--data", str(tiny), "--preset", "tiny", "--run", str(two))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert load_checkpoint(two / "cnn.pt")["metrics"]["ranks"] == 2

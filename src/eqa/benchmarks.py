@@ -301,3 +301,54 @@ def bench_rl(data, iterations: int = 3, workers: int | None = None) -> dict[str,
         },  # fmt: skip
         "machine": machine(),
     }
+
+
+def bench_scaling(
+    houses: int = 60, data=None, questions: int = 60, workers: int = 2
+) -> dict[str, Any]:
+    """Wall time of each parallel stage on the pool in effect (local processes, or Ray).
+
+    In a temporary folder: ``houses`` eqa-10k houses generated, the dataset of those houses
+    built (questions, then the expert stage), the path-end features of its train and val
+    questions encoded with the shipped CNN; then ``eval nav`` of Forward-only and LSTM+Q with
+    the shipped checkpoints on the first ``questions`` test questions of ``data`` (the dataset
+    the checkpoints were trained on). Run once plainly and once with ``--ray`` to compare.
+    """
+    from eqa.data.build import build_dataset
+    from eqa.data.config import load_config
+    from eqa.data.format import load_dataset
+    from eqa.data.pathfeats import path_features
+    from eqa.evaluate.nav import eval_nav
+    from eqa.house.generate import write_houses
+    from eqa.models.checkpoint import SHIPPED
+    from eqa.parallel import _ray_address
+
+    stages: dict[str, dict[str, float]] = {}
+
+    def timed(name: str, items: int, unit: str, fn) -> Any:
+        t0 = time.perf_counter()
+        out = fn()
+        s = time.perf_counter() - t0
+        stages[name] = {"seconds": round(s, 2), unit: items, f"{unit}_per_second": items / s}
+        return out
+
+    cfg = load_config("eqa-10k", 0, houses)
+    with tempfile.TemporaryDirectory() as tmp:
+        timed("houses generate", houses, "houses",
+              lambda: write_houses(0, houses, f"{tmp}/h", workers=workers))  # fmt: skip
+        timed("dataset build", houses, "houses",
+              lambda: build_dataset(cfg, f"{tmp}/d", workers=workers))  # fmt: skip
+        d = load_dataset(f"{tmp}/d", check_houses=False)
+        n = sum(len(d["questions"].get(h, [])) for s in ("train", "val") for h in d["splits"][s])
+        timed("path-feature cache", n, "questions",
+              lambda: path_features(f"{tmp}/d", SHIPPED / "cnn.pt"))  # fmt: skip
+    if data is not None:
+        r = timed("eval nav", questions, "questions",
+                  lambda: eval_nav(data, None, "test", questions, ["Forward-only", "LSTM+Q"],
+                                   workers))  # fmt: skip
+        stages["eval nav"]["agent_steps_per_second"] = r["throughput"]["steps_per_s"]
+    return {
+        "machine": machine(),
+        "backend": f"ray {_ray_address}" if _ray_address else f"{workers} local processes",
+        "stages": stages,
+    }

@@ -163,13 +163,18 @@ class WorkerPool(Generic[W]):
     """
 
     def __init__(self, workers: int, factory: Callable[..., W], **kwargs: Any):
-        """``workers`` <= 1: no processes; one worker is built here and jobs run here."""
+        """``workers`` <= 1: no processes; one worker is built here and jobs run here.
+
+        ``_at_most`` (taken out of ``kwargs``): the number of jobs where known, so that a Ray
+        pool starts no more actors than that.
+        """
+        at_most = kwargs.pop("_at_most", None)
         self.workers = max(1, workers)
         self.local: W | None = None
         self.pool = None
         self.ray: _RayActors | None = None
         if _ray_address is not None:
-            self.workers = ray_cpus()
+            self.workers = max(1, min(ray_cpus(), at_most or ray_cpus()))
             self.ray = _RayActors(self.workers, factory, kwargs)
         elif self.workers == 1:
             self.local = factory(**kwargs)
@@ -214,7 +219,7 @@ def imap(
 ) -> Iterator[R]:
     """``method(worker, job)`` for every job, in order, over at most ``workers`` processes."""
     jobs = list(jobs)
-    with WorkerPool(min(workers, max(1, len(jobs))), factory, **kwargs) as pool:
+    with WorkerPool(min(workers, max(1, len(jobs))), factory, _at_most=len(jobs), **kwargs) as pool:
         yield from pool.imap(method, jobs)
 
 

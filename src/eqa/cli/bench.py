@@ -6,7 +6,7 @@ import os
 
 import typer
 
-from eqa.cli.common import console, emit_json
+from eqa.cli.common import console, emit_json, ray_option
 
 app = typer.Typer(help="Benchmarks (results go to docs/BENCHMARKS.md).", no_args_is_help=True)
 
@@ -79,6 +79,27 @@ def rl(
     from eqa.benchmarks import bench_rl
 
     r = bench_rl(data, iterations, workers)
+    if as_json:
+        emit_json(r)
+    else:
+        console.print(r)
+
+
+@app.command()
+def scaling(
+    houses: int = typer.Option(60, "--houses", min=3, help="eqa-10k houses to generate and build."),
+    data: str | None = typer.Option(
+        None, "--data", help="Dataset of the shipped checkpoints for `eval nav` (eqa-v1)."
+    ),
+    questions: int = typer.Option(60, "--questions", min=1, help="Test questions for eval nav."),
+    workers: int = typer.Option(2, "--workers", min=1, help="Local processes (without --ray)."),
+    ray: str | None = ray_option(),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+) -> None:
+    """Seconds per parallel stage on local processes or, with --ray, on a Ray cluster."""
+    from eqa.benchmarks import bench_scaling
+
+    r = bench_scaling(houses, data, questions, workers)
     if as_json:
         emit_json(r)
     else:

@@ -5,8 +5,9 @@ and the entropy filter once more on the final set (after the cap and the expert 
 
 Every stage writes its result per house under ``DIR/work/`` (atomically, tagged with the config's
 fingerprint), so an interrupted build resumes where it stopped and a finished stage is never
-redone; ``DIR/dataset.json`` is written last. Expert paths, the slow stage, run in worker
-processes (one renderer per worker).
+redone; ``DIR/dataset.json`` is written last. The per-house stages (questions, and expert
+paths, the slow one) run in worker processes (one renderer per expert worker), or on a Ray
+cluster after :func:`eqa.parallel.use_ray`; results are assembled in house order either way.
 """
 
 from __future__ import annotations
@@ -59,7 +60,6 @@ def build_dataset(
     """
     out = Path(out)
     bar = progress or silent
-    fp = cfg.fingerprint()
     houses_dir = out / "houses"
     with bar("houses", cfg.houses) as advance:
         counts = write_houses(cfg.seed, cfg.houses, houses_dir, workers=workers, progress=advance)
@@ -67,19 +67,13 @@ def build_dataset(
     # Per-house caches are keyed by the config and by the house file they were computed from.
     digests = {p.stem: house_digest(p) for p in paths}
 
-    # 1. Candidate questions per house (fast; cached so that a resume skips it).
+    # 1. Candidate questions per house (~40 ms a house; in the workers, cached for a resume).
     candidates: dict[str, list[Question]] = {}
     removed: Counter = Counter()
+    jobs = [(str(p), digests[p.stem]) for p in paths]
     with bar("questions", cfg.houses) as advance:
-        for p in paths:
-            cache = out / "work" / "questions" / p.name
-            key = f"{fp}:{digests[p.stem]}"
-            d = _read_cache(cache, key)
-            if d is None:
-                qs, rm = house_questions(load_house(p), cfg.question_types, cfg.seed)
-                d = {"fingerprint": key, "questions": [q.to_dict() for q in qs], "removed": rm}
-                atomic_write_text(cache, json.dumps(d))
-            candidates[p.stem] = [Question(**q) for q in d["questions"]]
+        for hid, d in imap(QuestionWorker.house, jobs, workers, QuestionWorker, cfg=cfg, out=out):
+            candidates[hid] = [Question(**q) for q in d["questions"]]
             removed.update(d["removed"])
             advance(1)
 
@@ -134,7 +128,27 @@ def _sample_per_house(questions: list[Question], cfg: DatasetConfig) -> dict[str
     return out
 
 
-# -- the expert stage, run in worker processes --------------------------------------------------
+# -- the per-house stages, run in worker processes -----------------------------------------------
+
+
+class QuestionWorker:
+    """Candidate questions of whole houses (the question engine; no renderer)."""
+
+    def __init__(self, cfg: DatasetConfig, out: str | os.PathLike):
+        """Work for the build of ``cfg`` into ``out`` (its per-house caches live there)."""
+        self.cfg, self.fingerprint, self.out = cfg, cfg.fingerprint(), Path(out)
+
+    def house(self, job: tuple[str, str]) -> tuple[str, dict]:
+        """One house's candidate questions and per-filter removals (cached per house)."""
+        path, digest = Path(job[0]), job[1]
+        cache = self.out / "work" / "questions" / path.name
+        key = f"{self.fingerprint}:{digest}"
+        d = _read_cache(cache, key)
+        if d is None:
+            qs, rm = house_questions(load_house(path), self.cfg.question_types, self.cfg.seed)
+            d = {"fingerprint": key, "questions": [q.to_dict() for q in qs], "removed": rm}
+            atomic_write_text(cache, json.dumps(d))
+        return path.stem, d
 
 
 class ExpertWorker:

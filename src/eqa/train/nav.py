@@ -174,6 +174,19 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     steps = int(np.ceil(len(train) / cfg.batch))
     reactive = cfg.model.startswith("reactive")
     val_windows = torch.full((len(val),), 55)  # T-50 and the 5 warm-up steps
+
+    @torch.no_grad()
+    def validate() -> dict[str, float]:
+        model.eval()
+        loss_sum = acc_sum = 0.0
+        for i in range(0, len(val), 256):
+            idx = torch.arange(i, min(len(val), i + 256))
+            b = val.batch(idx, val_windows[idx], reactive)
+            loss, m = nav_loss(model, cfg.model, b, cfg.stop_weight)
+            loss_sum += loss.item() * len(idx)
+            acc_sum += m["accuracy"] * len(idx)
+        return {"loss": loss_sum / len(val), "accuracy": acc_sum / len(val)}
+
     t0 = time.perf_counter()
     val_metrics: dict[str, float] = {}
     with (progress or silent)(f"train {name}", (cfg.epochs - epoch0) * steps) as adv:
@@ -203,20 +216,7 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
                     log.scalar("batch/imitation_loss", lsum / len(idx), epoch * steps + s)
                     log.scalar("batch/accuracy", asum / len(idx), epoch * steps + s)
                 adv(1)
-            model.eval()
-            with torch.no_grad():
-                losses, accs = [], []
-                for i in range(0, len(val), 256):
-                    idx = torch.arange(i, min(len(val), i + 256))
-                    loss, m = nav_loss(
-                        model,
-                        cfg.model,
-                        val.batch(idx, val_windows[idx], reactive),
-                        cfg.stop_weight,
-                    )
-                    losses.append(loss.item() * len(idx))
-                    accs.append(m["accuracy"] * len(idx))
-            v = {"loss": sum(losses) / len(val), "accuracy": sum(accs) / len(val)}
+            v = validate()
             log.epoch((epoch + 1) * steps, {k: x / len(train) for k, x in sums.items()}, v)
             if v["loss"] < best:
                 best, val_metrics = v["loss"], v
@@ -228,6 +228,8 @@ def train_nav(cfg: NavConfig, data_dir, run_dir, progress=None) -> dict[str, Any
                 )  # fmt: skip
     assert best_state is not None  # every epoch's val loss is finite or the run fails earlier
     model.load_state_dict(best_state)
+    if not val_metrics:  # resumed a finished run: the kept epoch's numbers again
+        val_metrics = validate()
     metrics = {"val_loss": best, **{f"val_{k}": x for k, x in val_metrics.items() if k != "loss"}}
     metrics["train_seconds"] = round(time.perf_counter() - t0, 1)
     if r.world > 1:
