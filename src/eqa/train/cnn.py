@@ -127,29 +127,15 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
     cache = data_dir / "cache"
     r = ranks()  # torchrun: this rank's share of every batch (eqa.train.distributed)
     bar = (progress if r.main else None) or silent
+
+    def frames(split: str, n: int, seed: int) -> dict[str, np.ndarray]:
+        with bar(f"render {split} frames", n) as adv:
+            name = f"frames_{split}_{cfg.size}_{n}_{cfg.seed}"
+            return build_frames(data_dir, dataset, split, n, cfg.size, seed, cache / name, adv)
+
     with r.main_first():  # rank 0 renders the frame caches, the others read them
-        with bar("render train frames", cfg.train_frames) as adv:
-            train = build_frames(
-                data_dir,
-                dataset,
-                "train",
-                cfg.train_frames,
-                cfg.size,
-                cfg.seed,
-                cache / f"frames_train_{cfg.size}_{cfg.train_frames}_{cfg.seed}",
-                adv,
-            )
-        with bar("render val frames", cfg.val_frames) as adv:
-            val = build_frames(
-                data_dir,
-                dataset,
-                "val",
-                cfg.val_frames,
-                cfg.size,
-                cfg.seed + 1,
-                cache / f"frames_val_{cfg.size}_{cfg.val_frames}_{cfg.seed}",
-                adv,
-            )
+        train = frames("train", cfg.train_frames, cfg.seed)
+        val = frames("val", cfg.val_frames, cfg.seed + 1)
     gen = seed_everything(cfg.seed)
     model = MultitaskCNN(len(SEMANTIC_NAMES))
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
