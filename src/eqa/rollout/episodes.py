@@ -34,6 +34,7 @@ from eqa.house.model import House, load_house
 from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator
 from eqa.models.cnn import Encoder, encode_rgb, inference_encoder
 from eqa.models.nav import N_FRAMES, START, STOP
+from eqa.parallel import WorkerPool, default_workers
 from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
 from eqa.rollout.agents import Agent, RandomAgent, ReplayAgent, row_agent
@@ -435,6 +436,31 @@ class RolloutWorker:
                 }
             out.append(ep)
         return out
+
+
+def run_pool(
+    run_dir,
+    data_dir,
+    navigators: dict[str, str],
+    kinds: dict[str, str] | None = None,
+    workers: int | None = None,
+    factory: type = RolloutWorker,
+) -> WorkerPool:
+    """A pool of ``factory`` workers (a :class:`RolloutWorker` or a subclass) for a training run.
+
+    They read ``data_dir`` and answer with the run's ``cnn.pt`` and ``vqa.pt``; ``navigators``
+    maps rows to checkpoint files (of the model ``kinds[row]`` where given).
+    """
+    run_dir = Path(run_dir)
+    worker: dict[str, Any] = {
+        "data_dir": str(data_dir),
+        "cnn_ckpt": str(run_dir / "cnn.pt"),
+        "vqa_ckpt": str(run_dir / "vqa.pt"),
+        "navigators": {r: str(f) for r, f in navigators.items()},
+    }
+    if kinds is not None:
+        worker["kinds"] = kinds
+    return WorkerPool(workers or default_workers(), factory, **worker)
 
 
 def run_jobs(pool, jobs: list[HouseJob], weights: dict[str, dict]) -> list[Episode]:

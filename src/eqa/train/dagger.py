@@ -33,9 +33,8 @@ from eqa.expert.policy import ExpertPolicy
 from eqa.fileio import locked
 from eqa.models.checkpoint import load_navigator, save_checkpoint
 from eqa.models.nav import START
-from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
-from eqa.rollout.episodes import HouseJob, RolloutWorker
+from eqa.rollout.episodes import HouseJob, RolloutWorker, run_pool
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 from eqa.train.nav import PathData, nav_loss
 
@@ -188,17 +187,10 @@ def train_dagger(
         rng.bit_generator.state = ck["rng"]
         aggregated = ck["episodes"]
     log = Logger(run_dir / "tb_dagger", cfg, ("dagger/label_agreement", "dagger/d_T"))
-    worker = {
-        "data_dir": str(data_dir),
-        "cnn_ckpt": str(run_dir / "cnn.pt"),
-        "vqa_ckpt": str(run_dir / "vqa.pt"),
-        "navigators": {ROW: str(il)},
-        "kinds": {ROW: "lstm-q"},
-    }
     t0 = time.perf_counter()
     steps_rolled = 0
     with (
-        WorkerPool(workers or default_workers(), DaggerWorker, **worker) as pool,
+        run_pool(run_dir, data_dir, {ROW: il}, {ROW: "lstm-q"}, workers, DaggerWorker) as pool,
         (progress or silent)("DAgger rounds", cfg.rounds - round0) as adv,
     ):
         for rnd in range(round0, cfg.rounds):

@@ -32,9 +32,8 @@ from eqa.fileio import locked
 from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator, save_checkpoint
 from eqa.models.cnn import Encoder
 from eqa.models.nav import LSTMNav
-from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
-from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker, run_jobs
+from eqa.rollout.episodes import Episode, HouseJob, run_jobs, run_pool
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 from eqa.train.rl import episode_rewards
 
@@ -254,11 +253,8 @@ def train_ppo(
         rng.bit_generator.state = ck["rng"]
         state = ck["state"]
     log = Logger(run_dir / "tb_ppo", cfg, ("reward/episode", "success/answered_correctly"))
-    worker = {"data_dir": str(data_dir), "cnn_ckpt": str(run_dir / "cnn.pt"),
-              "vqa_ckpt": str(run_dir / "vqa.pt"), "navigators": {ROW: str(start)},
-              "kinds": {ROW: kind}}  # fmt: skip
     with (
-        WorkerPool(workers or default_workers(), RolloutWorker, **worker) as pool,
+        run_pool(run_dir, data_dir, {ROW: start}, {ROW: kind}, workers) as pool,
         (progress or silent)("PPO iterations", cfg.iterations - state["iteration"]) as adv,
     ):
         for it in range(state["iteration"], cfg.iterations):

@@ -30,9 +30,8 @@ from eqa.fileio import locked
 from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator, save_checkpoint
 from eqa.models.cnn import Encoder
 from eqa.models.nav import Hierarchy, pacman_logprobs
-from eqa.parallel import WorkerPool, default_workers
 from eqa.progress import silent
-from eqa.rollout.episodes import Episode, HouseJob, RolloutWorker, run_jobs
+from eqa.rollout.episodes import Episode, HouseJob, run_jobs, run_pool
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 
 LEVELS = (10, 20, 30, 40, 50)
@@ -192,15 +191,8 @@ def train_rl(
     log = Logger(run_dir / "tb_rl", cfg, ("reward/episode", "success/answered_correctly"))
     t0 = time.perf_counter()
     steps = 0
-    worker = {
-        "data_dir": str(data_dir),
-        "cnn_ckpt": str(run_dir / "cnn.pt"),
-        "vqa_ckpt": str(run_dir / "vqa.pt"),
-        "navigators": {ROW: str(il)},
-        "kinds": {ROW: "pacman"},
-    }
     with (
-        WorkerPool(workers or default_workers(), RolloutWorker, **worker) as pool,
+        run_pool(run_dir, data_dir, {ROW: il}, {ROW: "pacman"}, workers) as pool,
         (progress or silent)("RL iterations", cfg.iterations - state["iteration"]) as adv,
     ):
         for it in range(state["iteration"], cfg.iterations):

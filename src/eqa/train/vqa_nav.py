@@ -29,9 +29,9 @@ from eqa.fileio import locked
 from eqa.metrics import answer_metrics, ranks
 from eqa.models.checkpoint import load_answerer, save_checkpoint
 from eqa.models.vqa import predict_answers
-from eqa.parallel import WorkerPool, default_workers
+from eqa.parallel import WorkerPool
 from eqa.progress import silent
-from eqa.rollout.episodes import HouseJob, RolloutWorker
+from eqa.rollout.episodes import HouseJob, RolloutWorker, run_pool
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 
 SPAWNS = ("T10", "T30", "T50")
@@ -114,14 +114,8 @@ def train_vqa_nav(
     gen = seed_everything(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     rows = list(cfg.navigators)
-    worker = {
-        "data_dir": str(data_dir),
-        "cnn_ckpt": str(run_dir / "cnn.pt"),
-        "vqa_ckpt": str(run_dir / "vqa.pt"),
-        "navigators": navs,
-    }
     t0 = time.perf_counter()
-    with WorkerPool(workers or default_workers(), RolloutWorker, **worker) as pool:
+    with run_pool(run_dir, data_dir, navs, workers=workers) as pool:
         with (progress or silent)("navigators' episodes", 2) as adv:
             train = episode_stacks(
                 pool, rollout_jobs(dataset, "train", cfg.questions, rows, rng), dataset
