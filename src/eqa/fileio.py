@@ -102,6 +102,11 @@ def folder_lock(folder: str | os.PathLike, what: str) -> Iterator[Path]:
         os.close(fd)  # releases the lock
 
 
+def secondary_rank() -> bool:
+    """True in a torchrun rank other than 0: it neither holds folder locks nor prints."""
+    return os.environ.get("RANK", "0") != "0"
+
+
 def locked(arg: str, what: str) -> Callable:
     """Decorator: hold :func:`folder_lock` on the folder given as argument ``arg`` for the call."""
 
@@ -110,7 +115,7 @@ def locked(arg: str, what: str) -> Callable:
 
         @functools.wraps(fn)
         def wrapper(*args, **kwargs):
-            if os.environ.get("RANK", "0") != "0":  # torchrun: rank 0 writes, and holds the lock
+            if secondary_rank():  # torchrun: rank 0 writes, and holds the lock
                 return fn(*args, **kwargs)
             folder = sig.bind(*args, **kwargs).arguments[arg]
             with folder_lock(folder, what):

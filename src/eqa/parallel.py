@@ -67,7 +67,7 @@ def use_ray(address: str) -> str:
             "--ray needs Ray: pip install 'eqa[ray]' (or leave --ray out to use local processes)"
         ) from None
     if not ray.is_initialized():
-        _reachable(os.environ.get("RAY_ADDRESS") or address if address == "auto" else address)
+        _reachable((os.environ.get("RAY_ADDRESS") or address) if address == "auto" else address)
         try:
             ray.init(address=address, logging_level="warning", configure_logging=True)
         except ConnectionError as e:
@@ -242,10 +242,6 @@ class _RayWorker:
             raise self.failed
         return method(self.worker, job)
 
-    def close(self) -> None:
-        if hasattr(self.worker, "close"):
-            self.worker.close()
-
 
 class _RayActors:
     """``n`` actors spread over the cluster's nodes; jobs go to whichever actor is free."""
@@ -296,6 +292,7 @@ class _RayActors:
                 first += 1
 
     def close(self) -> None:
+        """End the actors (their processes, renderers included)."""
         import ray
 
         for a in self.actors:

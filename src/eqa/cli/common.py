@@ -20,8 +20,10 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from eqa.fileio import secondary_rank
+
 # Under torchrun only rank 0 prints (every rank runs the same command).
-_QUIET = os.environ.get("RANK", "0") != "0"
+_QUIET = secondary_rank()
 console = Console(quiet=_QUIET)  # stdout: the result
 log = Console(stderr=True, quiet=_QUIET)  # stderr: progress, status, errors
 for _c in (console, log):

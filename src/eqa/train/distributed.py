@@ -110,8 +110,3 @@ def ranks() -> Ranks:
     if not dist.is_initialized():
         dist.init_process_group("gloo")
     return Ranks(dist.get_rank(), dist.get_world_size())
-
-
-def is_worker_rank() -> bool:
-    """True in a torchrun rank other than 0 (read from the environment; nothing initialised)."""
-    return int(os.environ.get("RANK", "0")) != 0
