@@ -112,12 +112,14 @@ def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path):
     table = json.loads(r.stdout)
     assert "PACMAN-RL+Q" in table["rows"] and "ShortestPath+VQA" in table["rows"]
     assert "LSTM+Q-PPO" in table["rows"]
+    assert "Modular-CNN" in table["rows"] and "Modular-True" in table["rows"]
     assert (out / "table.md").read_text().startswith("# Navigation and answering")
     assert json.loads((out / "configs.json").read_text())["rl"]["iterations"] == 2
     r = runner.invoke(app, args)
     assert r.exit_code == 0, r.output
     assert "stage cnn: done already" in r.output and "stage rl: done already" in r.output
     assert "stage ppo: done already" in r.output
+    assert "stage perception: done already" in r.output
 
 
 def test_humannav_row_reads_recorded_demonstrations(tiny, tiny_run, tmp_path):

@@ -1,8 +1,9 @@
 """``eqa reproduce``: every stage from houses to the paper's table, in one resumable command.
 
 Stages, each skipped when its output exists (and each resumable inside, from its own
-checkpoints): dataset -> CNN pretraining -> VQA and blind answerers -> the five imitation
-navigators -> PACMAN RL fine-tuning -> DAgger on LSTM+Q -> the table on the test split. The
+checkpoints): dataset -> CNN pretraining -> the modular navigator's perception network -> VQA
+and blind answerers -> the five imitation navigators -> PACMAN RL fine-tuning -> DAgger on
+LSTM+Q -> PPO on LSTM+Q -> the table on the test split. The
 results folder holds ``data/`` (unless ``--data`` points elsewhere), ``run/`` (checkpoints,
 TensorBoard logs), ``configs.json`` (every stage's config) and ``table.md`` / ``table.json``.
 """
@@ -71,6 +72,10 @@ def reproduce(
     cnn = make_config(CNNConfig, preset, "cnn", seed=seed)
     configs["cnn"] = asdict(cnn)
     stage("cnn", (run / "cnn.pt").exists(), lambda: train_cnn(cnn, data, run, progress=bar))
+    pecfg = make_config(CNNConfig, preset, "perception", seed=seed)
+    configs["perception"] = asdict(pecfg)
+    stage("perception", (run / "perception.pt").exists(),
+          lambda: train_cnn(pecfg, data, run, progress=bar, kind="perception"))  # fmt: skip
     for model in ("vqa", "blind"):
         vcfg = make_config(VQAConfig, preset, "vqa", seed=seed, model=model)
         configs[model] = asdict(vcfg)

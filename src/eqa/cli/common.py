@@ -145,7 +145,8 @@ SPLITS = ("train", "val", "test")
 NAV_MODELS = ("reactive", "lstm", "reactive-q", "lstm-q", "pacman")
 ANSWER_MODELS = ("vqa", "blind")
 NAV_ROWS = ("Reactive", "LSTM", "Reactive+Q", "LSTM+Q", "PACMAN+Q", "PACMAN-RL+Q", "LSTM+Q-DAgger",
-            "LSTM+Q-PPO", "Forward-only", "Random", "ShortestPath+VQA", "HumanNav")  # fmt: skip
+            "LSTM+Q-PPO", "Modular-CNN", "Modular-True", "Forward-only", "Random",
+            "ShortestPath+VQA", "HumanNav")  # fmt: skip
 
 
 def _preset_names(config: str) -> tuple[str, ...]:

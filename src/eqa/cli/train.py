@@ -74,6 +74,32 @@ def cnn(
 
 
 @app.command()
+def perception(
+    data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
+    run: Path = typer.Option(
+        Path("runs/cpu"), "--run", callback=out_folder, help="Run folder for checkpoints and logs."
+    ),
+    preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
+    seed: int = typer.Option(0, "--seed", min=0),
+    epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
+) -> None:
+    """The modular navigator's perception (segmentation and depth from RGB); RUN/perception.pt."""
+    from eqa.train.cnn import CNNConfig, train_cnn
+    from eqa.train.common import make_config
+
+    _train(
+        lambda: make_config(CNNConfig, preset, "perception", seed=seed, epochs=epochs),
+        lambda cfg: train_cnn(cfg, data, run, progress=progress_bar, kind="perception"),
+        as_json,
+        lambda m: (
+            f"val: segmentation mIoU {m['seg_miou']:.3f}, depth error "
+            f"{m['depth_abs_error_m']:.3f} m; {run}/perception.pt, {run}/perception_predictions.png"
+        ),
+    )
+
+
+@app.command()
 def vqa(
     data: Path = typer.Option(..., "--data", help="Dataset folder (from `eqa dataset build`)."),
     run: Path = typer.Option(

@@ -36,11 +36,18 @@ from eqa.data.demos import Demonstration, read_demonstrations
 from eqa.data.format import load_dataset, target_margin
 from eqa.fileio import atomic_write_text
 from eqa.metrics import bootstrap_ci
-from eqa.models.checkpoint import SHIPPED, load_answerer, load_encoder, load_navigator
+from eqa.models.checkpoint import (
+    SHIPPED,
+    load_answerer,
+    load_encoder,
+    load_navigator,
+    load_perception,
+)
 from eqa.models.cnn import Encoder
 from eqa.parallel import default_workers, imap
 from eqa.progress import silent
 from eqa.rollout.episodes import VISIBLE_SHARE, Episode, HouseJob, RolloutWorker
+from eqa.rollout.modular import MODULAR_ROWS, PERCEPTION_CKPT
 
 SPAWNS = ("T10", "T30", "T50")
 LEARNED = {
@@ -54,7 +61,7 @@ LEARNED = {
     "LSTM+Q-PPO": "nav_lstm-q-ppo.pt",
 }
 BASELINES = ("Forward-only", "Random", "ShortestPath+VQA")
-ROWS = (*LEARNED, *BASELINES, "HumanNav")
+ROWS = (*LEARNED, *MODULAR_ROWS, *BASELINES, "HumanNav")
 METRICS = ("d_0", "d_T", "d_delta", "d_min", "d_goal_center", "r_T", "r_e", "stop",
            "visible", "mean_rank", "accuracy")  # fmt: skip
 CI_METRICS = ("d_T", "d_delta", "visible", "mean_rank", "accuracy")
@@ -209,7 +216,9 @@ def eval_nav(
     if split not in dataset["splits"]:
         raise ValueError(f"no split {split!r}; the dataset has {', '.join(dataset['splits'])}")
     navs = resolve_checkpoints(ckpt_dir)
-    wanted = list(rows) if rows else [*navs, *BASELINES, "HumanNav"]
+    perception = ckpt_dir / PERCEPTION_CKPT
+    modular = [r for r in MODULAR_ROWS if r != "Modular-CNN" or perception.exists()]
+    wanted = list(rows) if rows else [*navs, *modular, *BASELINES, "HumanNav"]
     unknown = [r for r in wanted if r not in ROWS]
     if unknown:
         raise ValueError(f"unknown rows {unknown}; choose from {', '.join(ROWS)}")
@@ -220,6 +229,13 @@ def eval_nav(
             f"({', '.join(LEARNED[r] for r in missing)}); train them with `eqa train nav` / "
             "`eqa train rl`, or leave those rows out"
         )
+    if "Modular-CNN" in wanted:
+        if not perception.exists():
+            raise FileNotFoundError(
+                f"{perception}: missing (the Modular-CNN row's perception network); train it "
+                f"with `eqa train perception --run {ckpt_dir}`, or leave that row out"
+            )
+        load_perception(perception)
     # Every checkpoint says what it is: a file renamed to another row's name is refused here,
     # before any worker starts (nav_lstm.pt copied to nav_pacman.pt is not PACMAN+Q).
     kinds = {r: nav_kind(r) for r in navs if r in wanted}

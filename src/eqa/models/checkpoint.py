@@ -26,8 +26,10 @@ import torch
 from torch import nn
 
 from eqa.fileio import atomic_write_bytes
+from eqa.house.catalog import SEMANTIC_NAMES
 from eqa.models.cnn import Encoder
 from eqa.models.nav import MODELS, make_navigator
+from eqa.models.perception import PerceptionNet
 from eqa.models.vqa import BlindModel, VQAModel
 
 SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu"
@@ -145,6 +147,18 @@ def load_encoder(cnn_ckpt) -> tuple[Encoder, dict]:
     for p in enc.parameters():
         p.requires_grad_(False)
     return enc, ck
+
+
+def load_perception(path) -> PerceptionNet:
+    """The modular navigator's trained perception network, frozen, in eval mode."""
+    ck = load_checkpoint(path)
+    _expect(path, ck, ("perception",))
+    model = PerceptionNet(len(SEMANTIC_NAMES))
+    _load_state(path, model, ck["model"], "eqa train perception")
+    model.eval()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    return model
 
 
 def make_answerer(

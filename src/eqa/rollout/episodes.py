@@ -10,6 +10,10 @@ same views), and moves the agents with the simulator's own motion model and coll
 end the VQA model answers from the last 5 frames (expert frames before the spawn fill in when
 the agent saw fewer).
 
+The modular rows (:mod:`eqa.rollout.modular`) do not read features: every step they are handed
+the rendered frame (RGB and depth; the semantic render too for Modular-True) and the pose, and
+told when a forward move collided; they get no warm-up.
+
 :meth:`RolloutWorker.run_house` runs one :class:`HouseJob` in five phases: plan the episodes,
 start one agent per row, warm up, act in lockstep, answer. Work is split by house over worker
 processes (:mod:`eqa.parallel`); each :class:`RolloutWorker` holds a renderer, the encoder, the
@@ -31,13 +35,21 @@ from eqa.data.format import QuestionRecord, house_path, load_dataset, target_mar
 from eqa.house.grid import GOAL_ENTRY_MARGIN, OccupancyGrid, distance_at, target_region
 from eqa.house.mesh import Mesh, house_mesh
 from eqa.house.model import House, load_house
-from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator
+from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator, load_perception
 from eqa.models.cnn import Encoder, encode_rgb, inference_encoder
 from eqa.models.nav import N_FRAMES, START, STOP
 from eqa.parallel import WorkerPool, default_workers
 from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
 from eqa.rollout.agents import Agent, RandomAgent, ReplayAgent, row_agent
+from eqa.rollout.modular import (
+    MODULAR_ROWS,
+    PERCEPTION_CKPT,
+    CnnPerception,
+    ModularAgent,
+    TruePerception,
+    category_ids,
+)
 from eqa.sim.agent import N_HEADINGS, Collider, Pose, step_pose
 from eqa.sim.render import Renderer
 
@@ -207,6 +219,8 @@ class RolloutWorker:
             else None
         )
         self.renderer = Renderer(self.size)
+        self.cnn_ckpt = cnn_ckpt
+        self._perceptions: dict[str, Any] = {}
         kinds = kinds or {}
         self.models = {
             row: load_navigator(p, self.dataset, kinds.get(row))[0] for row, p in navigators.items()
@@ -227,6 +241,16 @@ class RolloutWorker:
             self.houses[hid] = (house, OccupancyGrid(house), Collider(house), house_mesh(house))
         return self.houses[hid]
 
+    def perception(self, row: str):
+        """The perception of a modular row, made on first use."""
+        if row not in self._perceptions:
+            if row == "Modular-True":
+                self._perceptions[row] = TruePerception()
+            else:
+                path = Path(self.cnn_ckpt).with_name(PERCEPTION_CKPT)
+                self._perceptions[row] = CnnPerception(load_perception(path))
+        return self._perceptions[row]
+
     def run_bundle(self, bundle: dict) -> list[tuple[list[Episode], dict]]:
         """Several house jobs sharing ``bundle["weights"]`` (sent once per worker, not per job)."""
         for row, state in bundle.get("weights", {}).items():
@@ -242,7 +266,7 @@ class RolloutWorker:
         agents = self._start_agents(job, runs)
         by_row = {row: [e for e in runs if e.row == row] for row in job.rows}
         self._warm_up(agents, by_row, feats, job.record)
-        self._act(agents, runs, feats, collider, job)
+        self._act(agents, runs, feats, collider, job, self.renderer)
         episodes = self._answer(runs, agents, feats, house, grid, job.record)
         steps = sum(len(e.actions) for e in runs)
         return episodes, {"rendered": feats.rendered, "steps": steps, "skipped": skipped}
@@ -278,7 +302,11 @@ class RolloutWorker:
         agents = {}
         for row in job.rows:
             members = [e for e in runs if e.row == row]
-            ag = row_agent(row, self.models, job.seed, job.sample)
+            ag = (
+                ModularAgent(self.perception(row))
+                if row in MODULAR_ROWS
+                else row_agent(row, self.models, job.seed, job.sample)
+            )
             tokens = torch.from_numpy(question_tokens([e.q["question"] for e in members], qv))
             first = [e.first_prev for e in members]
             if isinstance(ag, RandomAgent):
@@ -292,6 +320,8 @@ class RolloutWorker:
                     for e in members
                 ]
                 ag.start(tokens, first, actions=plans)
+            elif isinstance(ag, ModularAgent):
+                ag.start(tokens, first, categories=category_ids([e.q["program"] for e in members]))
             else:
                 ag.start(tokens, first)
             for slot, e in enumerate(members):
@@ -318,7 +348,7 @@ class RolloutWorker:
                         e.warm_actions.append(a)
 
     @staticmethod
-    def _act(agents: dict[str, Agent], runs: list[_Running], feats, collider, job: HouseJob):
+    def _act(agents: dict[str, Agent], runs: list[_Running], feats, collider, job, renderer):
         """Lockstep: every still-running episode takes one action per iteration."""
         for _ in range(job.max_actions):
             active = [e for e in runs if not e.done]
@@ -329,13 +359,18 @@ class RolloutWorker:
                 if not sub:
                     continue
                 f = feats([e.poses[-1] for e in sub]) if ag.needs_features else None
-                acts = ag.step(np.array([e.slot for e in sub]), f)
+                slots = np.array([e.slot for e in sub])
+                if isinstance(ag, ModularAgent):
+                    ag.observe(slots, _views(renderer, sub, ag), [e.poses[-1] for e in sub])
+                acts = ag.step(slots, f)
                 for k, (e, a) in enumerate(zip(sub, acts, strict=True)):
                     a = int(a)
                     if job.record and f is not None:
                         e.frames.append(f[k])
                     e.actions.append(a)
-                    e.pose, _ = step_pose(e.pose, a, collider)
+                    e.pose, bumped = step_pose(e.pose, a, collider)
+                    if bumped and isinstance(ag, ModularAgent):
+                        ag.bumped(e.slot)
                     e.poses.append([e.pose.x, e.pose.y, e.pose.heading])
                     if a == STOP:
                         e.stopped = e.done = True
@@ -436,6 +471,15 @@ class RolloutWorker:
                 }
             out.append(ep)
         return out
+
+
+def _views(renderer: Renderer, runs: list[_Running], agent: ModularAgent) -> list:
+    """The frames (RGB and depth; semantic where the perception reads it) from the runs' poses."""
+    sem = agent.perception.needs_semantic
+    return [
+        renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, semantic=sem)
+        for x, y, h in (e.poses[-1] for e in runs)
+    ]
 
 
 def run_pool(

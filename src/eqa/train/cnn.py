@@ -1,5 +1,10 @@
 """``eqa train cnn``: multitask pretraining of the paper's CNN (segmentation, depth, RGB).
 
+``eqa train perception`` trains the modular navigator's own network
+(:class:`eqa.models.perception.PerceptionNet`) on the same frames, losses and metrics, with the
+segmentation loss weighted against class frequency (objects are a few percent of the pixels);
+it writes ``perception.pt`` and ``perception_last.pt``.
+
 Frames come from the frame cache of the train split (random free poses); the val split's cache
 measures segmentation mIoU, depth error and reconstruction error after every epoch. The run
 folder holds ``cnn_last.pt`` (resumable: model, optimiser, epoch, config) and ``cnn.pt`` (the
@@ -16,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from eqa.data.cache import build_frames
 from eqa.data.format import load_dataset
@@ -23,6 +29,7 @@ from eqa.fileio import locked
 from eqa.house.catalog import SEMANTIC_NAMES
 from eqa.models.checkpoint import save_checkpoint
 from eqa.models.cnn import OUTPUT_STRIDE, MultitaskCNN
+from eqa.models.perception import PerceptionNet
 from eqa.progress import silent
 from eqa.train.common import Logger, resume, save_last, seed_everything
 from eqa.train.distributed import ranks
@@ -54,6 +61,8 @@ class CNNConfig:
     """Weight of the depth loss (10 as in habitat-lab's port)."""
     rgb_weight: float = 10.0
     """Weight of the RGB reconstruction loss."""
+    balanced: bool = False
+    """Weight each class's segmentation loss by 1 / sqrt(its pixel frequency) in the frames."""
 
 
 def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray):
@@ -70,19 +79,31 @@ def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray):
 LOSS_TERMS = ("total", "seg", "depth", "rgb")  # the keys of losses()
 
 
-def losses(model: MultitaskCNN, rgb, seg, depth, cfg: CNNConfig) -> dict[str, torch.Tensor]:
-    """The three pretraining losses and their weighted sum."""
+def losses(
+    model: nn.Module, rgb, seg, depth, cfg: CNNConfig, weight: torch.Tensor | None = None
+) -> dict[str, torch.Tensor]:
+    """The three pretraining losses and their weighted sum (``weight``: per seg class)."""
     out = model(rgb)
-    loss_seg = F.cross_entropy(out["seg"], seg)
+    loss_seg = F.cross_entropy(out["seg"], seg, weight=weight)
     loss_depth = F.smooth_l1_loss(out["depth"], depth)
     loss_rgb = F.smooth_l1_loss(out["rgb"], F.avg_pool2d(rgb, OUTPUT_STRIDE))
     total = loss_seg + cfg.depth_weight * loss_depth + cfg.rgb_weight * loss_rgb
     return {"total": total, "seg": loss_seg, "depth": loss_depth, "rgb": loss_rgb}
 
 
+def class_weights(seg: np.ndarray, n_classes: int) -> torch.Tensor:
+    """1 / sqrt(pixel frequency) per class, mean 1 over the classes present (absent: 0)."""
+    counts = np.bincount(seg.ravel(), minlength=n_classes).astype(np.float64)
+    w = np.zeros(n_classes)
+    present = counts > 0
+    w[present] = 1.0 / np.sqrt(counts[present] / counts.sum())
+    w[present] /= w[present].mean()
+    return torch.tensor(w, dtype=torch.float32)
+
+
 @torch.no_grad()
 def evaluate_cnn(
-    model: MultitaskCNN, arrays: dict[str, np.ndarray], batch: int = 64
+    model: nn.Module, arrays: dict[str, np.ndarray], batch: int = 64
 ) -> dict[str, float]:
     """Segmentation mIoU (classes present in truth or prediction), depth and RGB mean abs errors.
 
@@ -119,9 +140,14 @@ def evaluate_cnn(
     }
 
 
+KINDS = {"cnn": MultitaskCNN, "perception": PerceptionNet}  # what train_cnn can train
+
+
 @locked("run_dir", "eqa train cnn")
-def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any]:
-    """Pretrain (or resume) the multitask CNN; returns the final val metrics."""
+def train_cnn(
+    cfg: CNNConfig, data_dir, run_dir, progress=None, kind: str = "cnn"
+) -> dict[str, Any]:
+    """Pretrain (or resume) the multitask CNN (or ``kind="perception"``); the final val metrics."""
     data_dir, run_dir = Path(data_dir), Path(run_dir)
     dataset = load_dataset(data_dir)
     cache = data_dir / "cache"
@@ -137,16 +163,18 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
         train = frames("train", cfg.train_frames, cfg.seed)
         val = frames("val", cfg.val_frames, cfg.seed + 1)
     gen = seed_everything(cfg.seed)
-    model = MultitaskCNN(len(SEMANTIC_NAMES))
+    model = KINDS[kind](len(SEMANTIC_NAMES))
+    weight = class_weights(train["seg"], len(SEMANTIC_NAMES)) if cfg.balanced else None
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    last = run_dir / "cnn_last.pt"
+    last = run_dir / f"{kind}_last.pt"
     ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"])
     epoch0 = ck["epoch"] if ck else 0
-    log = Logger(run_dir / "tb_cnn", cfg, ("val/seg_miou", "val/depth_abs_error_m"), active=r.main)
+    hparams = ("val/seg_miou", "val/depth_abs_error_m")
+    log = Logger(run_dir / f"tb_{kind}", cfg, hparams, active=r.main)
     steps_per_epoch = int(np.ceil(cfg.train_frames / cfg.batch))
     t0 = time.perf_counter()
     metrics: dict[str, float] = {}
-    with bar("pretrain cnn", (cfg.epochs - epoch0) * steps_per_epoch) as adv:
+    with bar(f"train {kind}", (cfg.epochs - epoch0) * steps_per_epoch) as adv:
         for epoch in range(epoch0, cfg.epochs):
             order = torch.randperm(cfg.train_frames, generator=gen).numpy()
             sums: dict[str, float] = {}
@@ -156,7 +184,7 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
                 opt.zero_grad()
                 values = dict.fromkeys(LOSS_TERMS, 0.0)
                 if len(mine):
-                    loss = losses(model, *_batch(train, mine), cfg)
+                    loss = losses(model, *_batch(train, mine), cfg, weight)
                     (loss["total"] * r.weight(len(mine), len(idx))).backward()
                     values = {k: v.item() * len(mine) for k, v in loss.items()}
                 r.average_gradients(model)
@@ -185,21 +213,21 @@ def train_cnn(cfg: CNNConfig, data_dir, run_dir, progress=None) -> dict[str, Any
         metrics["ranks"] = r.world
     if r.main:
         save_checkpoint(
-            run_dir / "cnn.pt",
-            kind="cnn",
+            run_dir / f"{kind}.pt",
+            kind=kind,
             model=model.state_dict(),
             config=cfg,
             dataset=dataset["fingerprint"],
             metrics=metrics,
         )
-        save_predictions(model, val, run_dir / "cnn_predictions.png")
+        save_predictions(model, val, run_dir / f"{kind}_predictions.png")
     log.close()
     r.barrier()  # every rank returns once the checkpoint is written
     return metrics
 
 
 @torch.no_grad()
-def save_predictions(model: MultitaskCNN, arrays: dict[str, np.ndarray], out, n: int = 4) -> None:
+def save_predictions(model: nn.Module, arrays: dict[str, np.ndarray], out, n: int = 4) -> None:
     """A picture of val frames: RGB, segmentation, depth and reconstruction, truth vs prediction."""
     import matplotlib
 

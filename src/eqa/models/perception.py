@@ -1,0 +1,74 @@
+"""The modular navigator's perception: a small U-Net from RGB to segmentation and depth.
+
+The paper's CNN (:mod:`eqa.models.cnn`) is kept as it is for the rows it feeds; its encoder is
+deliberately tiny (8 to 32 channels) and its decoder exists only for pretraining, so its
+segmentation is too poor to map objects with (val mIoU 0.06 on the shipped checkpoint). This
+network is what the modular navigator sees with instead: four stride-2 stages of two 3x3
+convolutions (16, 32, 64, 96 channels, BatchNorm, ReLU), a decoder that upsamples and adds the
+skip connections (one 3x3 refinement at 1/4 resolution), and the same three heads as the
+multitask CNN (semantic logits, depth in metres, RGB), predicting at ``1 / OUTPUT_STRIDE`` of the
+input, so that it trains with the same losses, data and metrics (``eqa train perception``).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from eqa.models.cnn import OUTPUT_STRIDE
+
+STAGES = (16, 32, 64, 96)
+
+
+def _stage(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, stride=2, padding=1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class PerceptionNet(nn.Module):
+    """RGB (B, 3, H, W) in [0, 1] -> seg logits, depth and RGB at (H, W) / OUTPUT_STRIDE."""
+
+    def __init__(self, n_classes: int, width: int = 32):
+        """Heads predict ``n_classes`` semantic classes, depth and RGB."""
+        super().__init__()
+        chans = (3, *STAGES)
+        pairs = zip(chans[:-1], chans[1:], strict=True)
+        self.stages = nn.ModuleList(_stage(a, b) for a, b in pairs)
+        self.lateral = nn.ModuleList(nn.Conv2d(c, width, 1) for c in STAGES)
+        self.refine = nn.Sequential(
+            nn.Conv2d(width, width, 3, padding=1, bias=False),
+            nn.BatchNorm2d(width),
+            nn.ReLU(inplace=True),
+        )
+        self.seg = nn.Conv2d(width, n_classes, 1)
+        self.depth = nn.Conv2d(width, 1, 1)
+        self.rgb = nn.Conv2d(width, 3, 1)
+
+    def forward(self, rgb: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Seg logits (B, K, h, w), depth (B, h, w) and RGB (B, 3, h, w)."""
+        h, w = rgb.shape[-2] // OUTPUT_STRIDE, rgb.shape[-1] // OUTPUT_STRIDE
+        maps, x = [], rgb
+        for stage in self.stages:
+            x = stage(x)
+            maps.append(x)
+        y = self.lateral[-1](maps[-1])
+        for k in (2, 1, 0):
+            if k == 0:  # refine at 1/4 (a 3x3 convolution at 1/2 would cost most of the net)
+                y = self.refine(y)
+            m = maps[k]
+            y = F.interpolate(y, size=m.shape[-2:], mode="bilinear", align_corners=False)
+            y = y + self.lateral[k](m)
+        if y.shape[-2:] != (h, w):
+            y = F.interpolate(y, size=(h, w), mode="bilinear", align_corners=False)
+        return {
+            "seg": self.seg(y),
+            "depth": F.softplus(self.depth(y)).squeeze(1),
+            "rgb": torch.sigmoid(self.rgb(y)),
+        }

@@ -1,0 +1,424 @@
+"""A modular navigator: map what the camera sees, find the question's object, go and look at it.
+
+Unlike the learned navigators, nothing here is trained end to end; only its perception is
+learned. Every step the agent
+
+1. **perceives**: a depth image and a mask of the question's object category, either predicted
+   from the RGB frame by its perception network (:class:`CnnPerception` over
+   :class:`~eqa.models.perception.PerceptionNet`, ``eqa train perception``: the agent's own
+   camera, row Modular-CNN) or
+   read from the simulator's depth and semantic render (:class:`TruePerception`, the upper bound
+   that separates perception error from navigation error; row Modular-True);
+2. **maps**: back-projects the pixels into a top-down grid around its spawn (0.1 m cells):
+   each image column is a ray of free space up to the nearest pixel at body height, which is an
+   obstacle; pixels of the target category are counted where they land. It knows its own motion
+   (odometry with a bump sensor: a forward move goes 0.25 m or, on a collision, nowhere), so the
+   map needs no localisation; a bump marks the cell ahead as an obstacle;
+3. **plans**: once enough target pixels are mapped, the goal is every cell within
+   :data:`STOP_RADIUS` of them; before that, the frontier between mapped free space and the
+   unknown, scored by its path length plus the turns to face it (both in actions, so the agent
+   prefers to keep going the way it faces, which is the expert's heading at the spawn);
+   a Dijkstra field over the map (unknown cells cost more) gives the direction to go;
+4. **acts**: turns toward that direction, else steps forward; at the goal it turns to face the
+   object's mapped centre and stops. With no frontier left it stops where it is.
+
+The category comes from the question's program (the noun the question names).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from eqa.house.catalog import SEMANTIC_ID, SEMANTIC_NAMES
+from eqa.models.cnn import OUTPUT_STRIDE
+from eqa.params import AGENT
+from eqa.rollout.agents import Agent
+from eqa.sim.agent import FORWARD, N_HEADINGS, STOP, TURN_LEFT, TURN_RIGHT
+
+MODULAR_ROWS = ("Modular-CNN", "Modular-True")  # own camera (CNN perception); true perception
+PERCEPTION_CKPT = "perception.pt"  # Modular-CNN's network, beside the run's cnn.pt
+CELL = 0.1  # map cell (m)
+MAP_CELLS = 640  # the map covers 64 m x 64 m around the spawn
+MAX_RANGE = 4.0  # depth beyond this is not mapped (m)
+BODY = (0.1, 1.8)  # pixels between these heights (m) are obstacles
+INFLATE = 2  # obstacle cells grown by this many cells (the agent's radius, 0.15 m)
+UNKNOWN_COST = 2.0  # a step through unmapped space costs this many mapped steps
+TARGET_PIXELS = 12  # target pixels (perception's resolution) mapped before going there
+CNN_TARGET_PIXELS = 40  # more for the CNN's noisy segmentation
+STOP_RADIUS = 0.5  # the goal: cells within this of a mapped target cell (the target margin)
+FRONTIER_MIN = 1.0  # frontier cells nearer than this (m) are ignored (the floor at one's feet)
+FACE_TOLERANCE = math.radians(AGENT.turn_deg / 2)
+LOOKAHEAD = 10  # cells down the path the agent heads for
+WINDOW_PAD = 8  # cells around the mapped area that planning looks at
+ACTIONS_PER_RAD = N_HEADINGS / (2 * math.pi)
+
+
+def question_category(program: list[dict]) -> str | None:
+    """The object category a question's program filters on (None for a room-only question)."""
+    for op in program:
+        if op.get("op") == "filter_category":
+            return str(op["args"][0])
+    return None
+
+
+class TruePerception:
+    """The simulator's depth and semantic render, at the CNN's output resolution."""
+
+    name = "true"
+    needs_semantic = True
+    min_pixels = TARGET_PIXELS
+
+    def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """(N, h, w) depth (m) and target masks of rendered :class:`~eqa.sim.render.Frame` s."""
+        s = OUTPUT_STRIDE
+        depth = np.stack([f.depth[s // 2 :: s, s // 2 :: s] for f in frames])
+        cat = np.stack([f.category[s // 2 :: s, s // 2 :: s] for f in frames])
+        return depth, cat == np.asarray(categories)[:, None, None]
+
+
+class CnnPerception:
+    """Depth and segmentation (argmax) predicted from the RGB frame by a trained network."""
+
+    name = "cnn"
+    needs_semantic = False
+
+    min_pixels = CNN_TARGET_PIXELS
+
+    def __init__(self, model: torch.nn.Module):
+        """A :class:`~eqa.models.perception.PerceptionNet` (``eqa train perception``)."""
+        self.model = model.eval()
+
+    @torch.inference_mode()
+    def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """(N, h, w) predicted depth (m) and target masks from the frames' RGB."""
+        rgb = torch.from_numpy(np.stack([f.rgb for f in frames])).permute(0, 3, 1, 2)
+        out = self.model(rgb.float().div_(255.0))
+        seg = out["seg"].argmax(1).numpy()
+        return out["depth"].numpy(), seg == np.asarray(categories)[:, None, None]
+
+
+@dataclass
+class _Map:
+    """One episode's top-down map, in cells around its spawn."""
+
+    origin: tuple[float, float]
+    free: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), np.float32))
+    occupied: np.ndarray = field(
+        default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
+    )
+    target: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), np.float32))
+    bumps: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), bool))
+    goal: tuple[int, int] | None = None  # the frontier cell being explored toward
+    box: list = field(default_factory=lambda: [MAP_CELLS, -1, MAP_CELLS, -1])  # i0 i1 j0 j1 seen
+
+    def cell(self, x, y):
+        """Map indices (i, j) of world positions (arrays or floats)."""
+        i = np.floor((np.asarray(y) - self.origin[1]) / CELL).astype(np.int64) + MAP_CELLS // 2
+        j = np.floor((np.asarray(x) - self.origin[0]) / CELL).astype(np.int64) + MAP_CELLS // 2
+        return i, j
+
+    def centre(self, i, j) -> tuple[float, float]:
+        """World position of the centre of cell (i, j)."""
+        return (
+            self.origin[0] + (j - MAP_CELLS // 2 + 0.5) * CELL,
+            self.origin[1] + (i - MAP_CELLS // 2 + 0.5) * CELL,
+        )
+
+    def add(self, grid: np.ndarray, i, j, w=1.0) -> None:
+        """Add ``w`` to ``grid`` once per (i, j) given (repeats add up)."""
+        ok = (i >= 0) & (i < MAP_CELLS) & (j >= 0) & (j < MAP_CELLS)
+        i, j = i[ok], j[ok]
+        if not len(i):
+            return
+        cells, counts = np.unique(i * MAP_CELLS + j, return_counts=True)
+        grid.flat[cells] += counts * w
+        b = self.box
+        b[0], b[1] = min(b[0], int(i.min())), max(b[1], int(i.max()))
+        b[2], b[3] = min(b[2], int(j.min())), max(b[3], int(j.max()))
+
+    def window(self, at: tuple[int, int], pad: int) -> tuple[slice, slice]:
+        """Slices of the box of everything mapped and ``at``, padded."""
+        b = self.box
+        r0, r1 = max(0, min(b[0], at[0]) - pad), min(MAP_CELLS, max(b[1], at[0]) + pad + 1)
+        c0, c1 = max(0, min(b[2], at[1]) - pad), min(MAP_CELLS, max(b[3], at[1]) + pad + 1)
+        return slice(r0, r1), slice(c0, c1)
+
+
+def _rays(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel, the camera-frame offsets (right, up) per metre of depth."""
+    t = math.tan(math.radians(AGENT.vfov_deg) / 2)
+    right = (2 * (np.arange(w) + 0.5) / w - 1) * t * (w / h)
+    up = (1 - 2 * (np.arange(h) + 0.5) / h) * t
+    return np.broadcast_to(right[None, :], (h, w)), np.broadcast_to(up[:, None], (h, w))
+
+
+class ModularAgent(Agent):
+    """The modular navigator over a batch of episodes (see the module's docstring).
+
+    The runner calls :meth:`observe` with each episode's frame and pose before every
+    :meth:`step`, and :meth:`bumped` after a forward move that collided.
+    """
+
+    needs_features = False
+    needs_views = True
+
+    def __init__(self, perception, seed: int = 0, sample: bool = False):
+        """``perception``: a :class:`CnnPerception` or a :class:`TruePerception`."""
+        super().__init__(seed=seed, sample=sample)
+        self.perception = perception
+
+    def start(self, tokens, first_prev=None, categories=None):
+        """``categories``: per episode, the semantic id of the object the question names."""
+        super().start(tokens, first_prev)
+        self.categories = list(categories)
+        self.maps: dict[int, _Map] = {}  # by episode, from its first observation
+        self.pose: dict[int, tuple[float, float, int]] = {}
+
+    def observe(self, idx, frames: list, poses: list) -> None:
+        """Map the frames episodes ``idx`` see from ``poses`` ([x, y, heading])."""
+        depth, mask = self.perception(frames, [self.categories[i] for i in idx])
+        h, w = depth.shape[1:]
+        right, up = _rays(h, w)
+        for k, i in enumerate(idx):
+            x, y, hd = poses[k]
+            if i not in self.maps:
+                self.maps[i] = _Map(origin=(float(x), float(y)))
+            self.pose[i] = (float(x), float(y), int(hd))
+            self._integrate(self.maps[i], depth[k], mask[k], right, up, x, y, hd)
+
+    def bumped(self, i: int) -> None:
+        """Episode ``i``'s last forward move collided: the cell ahead is an obstacle."""
+        m, (x, y, hd) = self.maps[i], self.pose[i]
+        yaw = hd * 2 * math.pi / N_HEADINGS
+        c, s = math.cos(yaw), math.sin(yaw)
+        # Something lies within the body's radius of the move: mark a short wall across it.
+        ahead = AGENT.forward_step + AGENT.radius - CELL
+        side = np.linspace(-AGENT.radius, AGENT.radius, 4)
+        ci, cj = m.cell(x + ahead * c + side * s, y + ahead * s - side * c)
+        m.bumps[ci, cj] = True
+
+    @staticmethod
+    def _integrate(m: _Map, depth, mask, right, up, x, y, hd) -> None:
+        yaw = hd * 2 * math.pi / N_HEADINGS
+        c, s = math.cos(yaw), math.sin(yaw)
+        z = np.where(np.isfinite(depth), depth, np.inf).astype(np.float64)
+        height = AGENT.camera_height + z * up
+        # ground positions: camera + z * forward + z * right_offset * right_vector (sin, -cos)
+        gx = x + z * (c + right * s)
+        gy = y + z * (s - right * c)
+        planar = z * np.sqrt(1.0 + right**2)
+        near = planar < MAX_RANGE
+        body = near & (height > BODY[0]) & (height < BODY[1])
+        # Free space: each column's ray up to its nearest body-height pixel (or the range).
+        hit = np.where(body, planar, np.inf).min(axis=0)
+        reach = np.minimum(hit, MAX_RANGE)
+        cols = np.arange(depth.shape[1])
+        steps = np.arange(0.0, MAX_RANGE, CELL / 2)
+        ok = steps[None, :] < reach[:, None] - CELL
+        col_right = right[0, cols]
+        norm = np.sqrt(1.0 + col_right**2)
+        dxs = (c + col_right * s) / norm
+        dys = (s - col_right * c) / norm
+        fx = (x + steps[None, :] * dxs[:, None])[ok]
+        fy = (y + steps[None, :] * dys[:, None])[ok]
+        i, j = m.cell(fx, fy)
+        m.add(m.free, i, j)
+        i, j = m.cell(gx[body], gy[body])
+        m.add(m.occupied, i, j, 2.0)
+        tgt = mask & near
+        i, j = m.cell(gx[tgt], gy[tgt])
+        m.add(m.target, i, j)
+        ai, aj = m.cell(np.array([x]), np.array([y]))
+        m.add(m.free, ai, aj, 5.0)
+
+    def _act(self, idx, feats, forced):
+        if forced is not None:
+            return forced
+        return [self._decide(i) for i in idx]
+
+    # -- planning --------------------------------------------------------------------------------
+
+    def _decide(self, i: int) -> int:
+        m, (x, y, hd) = self.maps[i], self.pose[i]
+        ai, aj = m.cell(x, y)
+        win = m.window((int(ai), int(aj)), WINDOW_PAD)
+        free, occ, target = m.free[win], m.occupied[win], m.target[win]
+        ai, aj = int(ai) - win[0].start, int(aj) - win[1].start
+        blocked = ndimage.binary_dilation((occ > free) | m.bumps[win], iterations=INFLATE)
+        blocked[ai, aj] = False
+        known = (free > 0) | (occ > 0)
+        tgt = target > 0
+        local = _Local(m, win, x, y, hd, ai, aj, blocked, known)
+        if target.sum() >= self.perception.min_pixels:
+            r = int(round(STOP_RADIUS / CELL))
+            goal = ndimage.binary_dilation(tgt, iterations=r) & ~blocked
+            if goal[ai, aj]:
+                ti, tj = np.nonzero(tgt)
+                wts = target[ti, tj]
+                cx, cy = local.centre(np.average(ti, weights=wts), np.average(tj, weights=wts))
+                return self._face(math.atan2(cy - y, cx - x), hd)
+            if goal.any():
+                step = local.toward(goal)
+                if step is not None:
+                    return step
+        frontier = ~blocked & (free > 0) & ndimage.binary_dilation(~known) & ~tgt
+        if not frontier.any():
+            return STOP
+        return self._explore(local, frontier)
+
+    @staticmethod
+    def _explore(local: _Local, frontier) -> int:
+        """Head for the frontier cell that is cheapest to reach and face; keep a chosen one."""
+        m = local.map
+        r0, c0 = local.win[0].start, local.win[1].start
+        if m.goal is not None:
+            gi, gj = m.goal[0] - r0, m.goal[1] - c0
+            inside = 0 <= gi < frontier.shape[0] and 0 <= gj < frontier.shape[1]
+            near = inside and frontier[max(0, gi - 2) : gi + 3, max(0, gj - 2) : gj + 3].any()
+            reached = math.hypot(gi - local.ai, gj - local.aj) * CELL < FRONTIER_MIN / 2
+            if near and not reached:
+                goal = np.zeros_like(frontier)
+                goal[gi, gj] = True
+                step = local.toward(goal)
+                if step is not None:
+                    return step
+            m.goal = None
+        dist = local.field_from()
+        fi, fj = np.nonzero(frontier)
+        d = dist[fi, fj]
+        cx, cy = local.centre(fi, fj)
+        far = np.hypot(cx - local.x, cy - local.y) >= FRONTIER_MIN
+        ok = np.isfinite(d) & (far if (far & np.isfinite(d)).any() else True)
+        if not ok.any():
+            return TURN_LEFT  # hemmed in on the map: look around
+        yaw = local.hd * 2 * math.pi / N_HEADINGS
+        bearing = np.arctan2(cy - local.y, cx - local.x)
+        turn = np.abs((bearing - yaw + math.pi) % (2 * math.pi) - math.pi)
+        cost = d * CELL / AGENT.forward_step + turn * ACTIONS_PER_RAD
+        cost[~ok] = np.inf
+        k = int(np.argmin(cost))
+        m.goal = (int(fi[k]) + r0, int(fj[k]) + c0)
+        goal = np.zeros_like(frontier)
+        goal[fi[k], fj[k]] = True
+        step = local.toward(goal)
+        return TURN_LEFT if step is None else step
+
+    @staticmethod
+    def _face(bearing: float, hd: int) -> int:
+        yaw = hd * 2 * math.pi / N_HEADINGS
+        diff = (bearing - yaw + math.pi) % (2 * math.pi) - math.pi
+        if abs(diff) <= FACE_TOLERANCE:
+            return STOP
+        return TURN_LEFT if diff > 0 else TURN_RIGHT
+
+
+_NEIGHBOURS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+
+
+@dataclass
+class _Local:
+    """The part of an episode's map around what it has seen, where planning happens."""
+
+    map: _Map
+    win: tuple[slice, slice]
+    x: float
+    y: float
+    hd: int
+    ai: int  # the agent's cell in the window
+    aj: int
+    blocked: np.ndarray
+    known: np.ndarray
+    _graph: csr_matrix | None = None
+
+    def centre(self, i, j) -> tuple[float, float]:
+        """World position of window cell (i, j)."""
+        return self.map.centre(np.asarray(i) + self.win[0].start, np.asarray(j) + self.win[1].start)
+
+    def graph(self) -> csr_matrix:
+        """8-connected graph over the unblocked cells; entering an unknown cell costs more."""
+        if self._graph is None:
+            h, w = self.blocked.shape
+            idx = np.arange(h * w).reshape(h, w)
+            cost = np.where(self.known, 1.0, UNKNOWN_COST)
+            rows, cols, vals = [], [], []
+            for di, dj in _NEIGHBOURS:
+                a = (slice(max(0, -di), h - max(0, di)), slice(max(0, -dj), w - max(0, dj)))
+                b = (slice(max(0, di), h - max(0, -di)), slice(max(0, dj), w - max(0, -dj)))
+                ok = ~self.blocked[a] & ~self.blocked[b]
+                rows.append(idx[a][ok])
+                cols.append(idx[b][ok])
+                vals.append(cost[b][ok] * math.hypot(di, dj))
+            n = h * w
+            data = (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols)))
+            self._graph = csr_matrix(data, shape=(n, n))
+        return self._graph
+
+    def field_from(self) -> np.ndarray:
+        """Path lengths (cells) from the agent to every window cell."""
+        src = self.ai * self.blocked.shape[1] + self.aj
+        return dijkstra(self.graph(), indices=src).reshape(self.blocked.shape)
+
+    def toward(self, goal: np.ndarray) -> int | None:
+        """The action that follows the shortest path to ``goal``; None if it is unreachable."""
+        src = np.flatnonzero(goal)
+        dist = dijkstra(self.graph().T, indices=src, min_only=True).reshape(goal.shape)
+        li, lj = self.ai, self.aj
+        if not np.isfinite(dist[li, lj]):
+            return None
+        # Walk down the field a few cells; head for the farthest cell of that walk in a clear
+        # straight line (heading for its end would cut the corners of what the path avoids).
+        path = [(li, lj)]
+        h, w = dist.shape
+        for _ in range(LOOKAHEAD):
+            pi, pj = path[-1]
+            best = (dist[pi, pj], pi, pj)
+            for di, dj in _NEIGHBOURS:
+                ni, nj = pi + di, pj + dj
+                if 0 <= ni < h and 0 <= nj < w and dist[ni, nj] < best[0]:
+                    best = (dist[ni, nj], ni, nj)
+            if best[1:] == (pi, pj):
+                break
+            path.append((best[1], best[2]))
+        if len(path) == 1:
+            return None
+        pi, pj = path[1]
+        for ci, cj in path[:1:-1]:
+            n = max(abs(ci - li), abs(cj - lj)) * 2
+            ri = np.rint(np.linspace(li, ci, n + 1)).astype(int)
+            rj = np.rint(np.linspace(lj, cj, n + 1)).astype(int)
+            if not self.blocked[ri, rj].any():
+                pi, pj = ci, cj
+                break
+        bearing = math.atan2(pi - li, pj - lj)
+        yaw = self.hd * 2 * math.pi / N_HEADINGS
+        diff = (bearing - yaw + math.pi) % (2 * math.pi) - math.pi
+        if abs(diff) <= FACE_TOLERANCE * 2:
+            return FORWARD
+        return TURN_LEFT if diff > 0 else TURN_RIGHT
+
+
+def category_ids(programs: list[list[dict]]) -> list[int]:
+    """Semantic ids of the categories the questions name (-1 where none)."""
+    out = []
+    for p in programs:
+        c = question_category(p)
+        out.append(SEMANTIC_ID[c] if c in SEMANTIC_ID else -1)
+    return out
+
+
+__all__ = [
+    "MODULAR_ROWS",
+    "CnnPerception",
+    "ModularAgent",
+    "SEMANTIC_NAMES",
+    "TruePerception",
+    "category_ids",
+    "question_category",
+]

@@ -1,0 +1,101 @@
+"""The modular navigator: its map, its perception network and its rows in the table."""
+
+import math
+
+import numpy as np
+import pytest
+
+from eqa.data.format import house_path, load_dataset
+from eqa.evaluate.nav import eval_nav
+from eqa.house.catalog import SEMANTIC_ID
+from eqa.house.grid import OccupancyGrid
+from eqa.house.model import load_house
+from eqa.house.mesh import house_mesh
+from eqa.rollout.modular import (
+    CELL,
+    ModularAgent,
+    TruePerception,
+    _Map,
+    category_ids,
+    question_category,
+)
+from eqa.sim.agent import N_HEADINGS
+from eqa.sim.render import Renderer
+
+
+def test_the_category_comes_from_the_questions_program():
+    program = [
+        {"op": "objects"},
+        {"op": "filter_category", "inputs": [0], "args": ["sofa"]},
+        {"op": "unique", "inputs": [1]},
+        {"op": "query_color", "inputs": [2]},
+    ]
+    assert question_category(program) == "sofa"
+    assert category_ids([program, [{"op": "rooms"}]]) == [SEMANTIC_ID["sofa"], -1]
+
+
+def test_the_map_puts_the_wall_ahead_where_the_depth_says_and_free_space_before_it(tiny):
+    ds = load_dataset(tiny, check_houses=False)
+    hid = sorted(ds["questions"])[0]
+    house = load_house(house_path(tiny, ds, hid))
+    grid = OccupancyGrid(house)
+    # A free cell and a heading whose view's centre is a structure 1.5 to 3.5 m away.
+    with Renderer(64) as r:
+        r.load(house_mesh(house))
+        for i, j in zip(*np.nonzero(grid.free), strict=True):
+            x, y = grid.cell_to_world(int(i), int(j))
+            for h in range(0, N_HEADINGS, 5):
+                f = r.render(x, y, h * 2 * math.pi / N_HEADINGS)
+                if 1.5 < f.depth[32, 32] < 3.5 and f.category[32, 30:35].max() == 0:
+                    break
+            else:
+                continue
+            break
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["sofa"]])
+    agent.observe(np.array([0]), [f], [[x, y, h]])
+    m: _Map = agent.maps[0]
+    yaw = h * 2 * math.pi / N_HEADINGS
+    d = float(f.depth[32, 32])
+
+    def state(dist):
+        i, j = m.cell(x + dist * math.cos(yaw), y + dist * math.sin(yaw))
+        return m.free[i, j], m.occupied[i, j]
+
+    assert all(state(s)[0] > 0 and state(s)[1] == 0 for s in np.arange(0.3, d - 0.3, CELL))
+    near_wall = [state(d + e)[1] for e in (-CELL, 0.0, CELL)]
+    assert max(near_wall) > 0, "the wall the depth sees is not on the map"
+    assert state(d + 1.0) == (0, 0), "nothing behind the wall is mapped"
+
+
+def test_modular_rows_run_in_the_table_and_the_true_perception_one_finds_objects(
+    tiny, tiny_run, tmp_path
+):
+    res = eval_nav(tiny, tiny_run, "test", rows=["Modular-True", "Forward-only"], workers=1)
+    mod, fwd = res["rows"]["Modular-True"]["T10"], res["rows"]["Forward-only"]["T10"]
+    # From 10 actions away, it sees the object, walks to it and stops in most episodes.
+    assert mod["stop"] >= 0.6
+    assert mod["visible"] > fwd["visible"]
+    again = eval_nav(tiny, tiny_run, "test", rows=["Modular-True"], workers=2)
+    assert again["rows"]["Modular-True"] == res["rows"]["Modular-True"]
+
+
+def test_perception_trains_and_drives_the_modular_cnn_row(tiny, tiny_run, tmp_path):
+    from eqa.cli.main import app
+    from typer.testing import CliRunner
+
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    with pytest.raises(FileNotFoundError, match="eqa train perception"):
+        eval_nav(tiny, run, "test", rows=["Modular-CNN"], workers=1)
+    assert "Modular-CNN" not in eval_nav(tiny, run, "test", max_questions=1, workers=1)["rows"]
+    r = CliRunner().invoke(
+        app, ["train", "perception", "--data", str(tiny), "--run", str(run), "--preset", "tiny"]
+    )
+    assert r.exit_code == 0, r.output
+    assert (run / "perception.pt").exists() and (run / "perception_predictions.png").exists()
+    res = eval_nav(tiny, run, "test", rows=["Modular-CNN"], workers=1)
+    cells = res["rows"]["Modular-CNN"]
+    assert set(cells) == {"T10", "T30", "T50"} and all(c["episodes"] > 0 for c in cells.values())
