@@ -9,8 +9,8 @@ from eqa.data.format import house_path, load_dataset
 from eqa.evaluate.nav import eval_nav
 from eqa.house.catalog import SEMANTIC_ID
 from eqa.house.grid import OccupancyGrid
-from eqa.house.model import load_house
 from eqa.house.mesh import house_mesh
+from eqa.house.model import load_house
 from eqa.rollout.modular import (
     CELL,
     ModularAgent,
@@ -81,10 +81,11 @@ def test_modular_rows_run_in_the_table_and_the_true_perception_one_finds_objects
 
 
 def test_perception_trains_and_drives_the_modular_cnn_row(tiny, tiny_run, tmp_path):
-    from eqa.cli.main import app
+    import shutil
+
     from typer.testing import CliRunner
 
-    import shutil
+    from eqa.cli.main import app
 
     run = tmp_path / "run"
     shutil.copytree(tiny_run, run)

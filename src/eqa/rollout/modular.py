@@ -20,7 +20,8 @@ learned. Every step the agent
    prefers to keep going the way it faces, which is the expert's heading at the spawn);
    a Dijkstra field over the map (unknown cells cost more) gives the direction to go;
 4. **acts**: turns toward that direction, else steps forward; at the goal it turns to face the
-   object's mapped centre and stops. With no frontier left it stops where it is.
+   object's mapped centre and stops (also when it keeps bumping within 1.5 m of it: the object
+   may stand behind furniture). With no frontier left it stops where it is.
 
 The category comes from the question's program (the noun the question names).
 """
@@ -52,6 +53,7 @@ INFLATE = 2  # obstacle cells grown by this many cells (the agent's radius, 0.15
 UNKNOWN_COST = 2.0  # a step through unmapped space costs this many mapped steps
 TARGET_PIXELS = 12  # target pixels (perception's resolution) mapped before going there
 CNN_TARGET_PIXELS = 40  # more for the CNN's noisy segmentation
+STUCK_RADIUS, STUCK_BUMPS = 1.5, 2  # this near the target, this many bumps: stop where it is
 STOP_RADIUS = 0.5  # the goal: cells within this of a mapped target cell (the target margin)
 FRONTIER_MIN = 1.0  # frontier cells nearer than this (m) are ignored (the floor at one's feet)
 FACE_TOLERANCE = math.radians(AGENT.turn_deg / 2)
@@ -116,6 +118,7 @@ class _Map:
     target: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), np.float32))
     bumps: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), bool))
     goal: tuple[int, int] | None = None  # the frontier cell being explored toward
+    stuck: int = 0  # bumps since the target was mapped
     box: list = field(default_factory=lambda: [MAP_CELLS, -1, MAP_CELLS, -1])  # i0 i1 j0 j1 seen
 
     def cell(self, x, y):
@@ -203,6 +206,8 @@ class ModularAgent(Agent):
         side = np.linspace(-AGENT.radius, AGENT.radius, 4)
         ci, cj = m.cell(x + ahead * c + side * s, y + ahead * s - side * c)
         m.bumps[ci, cj] = True
+        if m.target.sum() >= self.perception.min_pixels:
+            m.stuck += 1
 
     @staticmethod
     def _integrate(m: _Map, depth, mask, right, up, x, y, hd) -> None:
@@ -259,8 +264,9 @@ class ModularAgent(Agent):
         if target.sum() >= self.perception.min_pixels:
             r = int(round(STOP_RADIUS / CELL))
             goal = ndimage.binary_dilation(tgt, iterations=r) & ~blocked
-            if goal[ai, aj]:
-                ti, tj = np.nonzero(tgt)
+            ti, tj = np.nonzero(tgt)
+            near = np.hypot(ti - ai, tj - aj).min() * CELL <= STUCK_RADIUS
+            if goal[ai, aj] or (near and m.stuck >= STUCK_BUMPS):
                 wts = target[ti, tj]
                 cx, cy = local.centre(np.average(ti, weights=wts), np.average(tj, weights=wts))
                 return self._face(math.atan2(cy - y, cx - x), hd)
