@@ -100,3 +100,28 @@ def test_perception_trains_and_drives_the_modular_cnn_row(tiny, tiny_run, tmp_pa
     res = eval_nav(tiny, run, "test", rows=["Modular-CNN"], workers=1)
     cells = res["rows"]["Modular-CNN"]
     assert set(cells) == {"T10", "T30", "T50"} and all(c["episodes"] > 0 for c in cells.values())
+
+
+def test_cnn_perception_marks_the_target_only_where_the_network_is_confident():
+    import torch
+
+    from eqa.rollout.modular import FLOOR, CnnPerception
+    from eqa.sim.render import Frame
+
+    sofa, k = SEMANTIC_ID["sofa"], len(SEMANTIC_ID)
+
+    class Fixed(torch.nn.Module):
+        def forward(self, rgb):
+            logits = torch.zeros(len(rgb), k, 2, 2)
+            logits[:, sofa, 0, 0] = 10.0  # sure: a sofa
+            logits[:, sofa, 0, 1] = 1.0  # the argmax, but with a probability far below 0.5
+            logits[:, FLOOR, 1, :] = 10.0  # floor
+            return {"seg": logits, "depth": torch.full((len(rgb), 2, 2), 2.0)}
+
+    frame = Frame(np.zeros((4, 4, 3), np.uint8), None, None, None, None)
+    depth, target, floor = CnnPerception(Fixed())([frame], [sofa])
+    assert target[0].tolist() == [[True, False], [False, False]]
+    assert floor[0].tolist() == [[False, False], [True, True]]
+    assert np.all(depth == 2.0)
+    _, none, _ = CnnPerception(Fixed())([frame], [-1])  # a question naming no object
+    assert not none.any()

@@ -10,10 +10,11 @@ learned. Every step the agent
    read from the simulator's depth and semantic render (:class:`TruePerception`, the upper bound
    that separates perception error from navigation error; row Modular-True);
 2. **maps**: back-projects the pixels into a top-down grid around its spawn (0.1 m cells):
-   each image column is a ray of free space up to the nearest pixel at body height, which is an
-   obstacle; pixels of the target category are counted where they land. It knows its own motion
-   (odometry with a bump sensor: a forward move goes 0.25 m or, on a collision, nowhere), so the
-   map needs no localisation; a bump marks the cell ahead as an obstacle;
+   each image column is a ray of free space up to its nearest pixels at body height (not the
+   floor), where it marks an obstacle (a laser scan); pixels of the target category are counted
+   where they land. It knows its own motion (odometry with a bump sensor: a forward move goes
+   0.25 m or, on a collision, nowhere), so the map needs no localisation; a bump marks the cell
+   ahead as an obstacle;
 3. **plans**: once enough target pixels are mapped, the goal is every cell within
    :data:`STOP_RADIUS` of them; before that, the frontier between mapped free space and the
    unknown, scored by its path length plus the turns to face it (both in actions, so the agent
@@ -43,16 +44,18 @@ from eqa.params import AGENT
 from eqa.rollout.agents import Agent
 from eqa.sim.agent import FORWARD, N_HEADINGS, STOP, TURN_LEFT, TURN_RIGHT
 
+FLOOR = SEMANTIC_ID["floor"]
 MODULAR_ROWS = ("Modular-CNN", "Modular-True")  # own camera (CNN perception); true perception
 PERCEPTION_CKPT = "perception.pt"  # Modular-CNN's network, beside the run's cnn.pt
 CELL = 0.1  # map cell (m)
 MAP_CELLS = 640  # the map covers 64 m x 64 m around the spawn
 MAX_RANGE = 4.0  # depth beyond this is not mapped (m)
 BODY = (0.1, 1.8)  # pixels between these heights (m) are obstacles
+HIT_PIXELS = 3  # a column's free ray ends at its 3rd-nearest obstacle pixel
 INFLATE = 2  # obstacle cells grown by this many cells (the agent's radius, 0.15 m)
 UNKNOWN_COST = 2.0  # a step through unmapped space costs this many mapped steps
 TARGET_PIXELS = 12  # target pixels (perception's resolution) mapped before going there
-CNN_TARGET_PIXELS = 40  # more for the CNN's noisy segmentation
+CNN_CONFIDENCE = 0.5  # (val: 0.7 with 40 pixels stopped less and ended farther) the probability of the category that makes a target pixel
 STUCK_RADIUS, STUCK_BUMPS = 1.5, 2  # this near the target, this many bumps: stop where it is
 STOP_RADIUS = 0.5  # the goal: cells within this of a mapped target cell (the target margin)
 FRONTIER_MIN = 1.0  # frontier cells nearer than this (m) are ignored (the floor at one's feet)
@@ -77,33 +80,42 @@ class TruePerception:
     needs_semantic = True
     min_pixels = TARGET_PIXELS
 
-    def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """(N, h, w) depth (m) and target masks of rendered :class:`~eqa.sim.render.Frame` s."""
+    def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, ...]:
+        """(N, h, w) depth (m), target and floor masks of rendered frames."""
         s = OUTPUT_STRIDE
         depth = np.stack([f.depth[s // 2 :: s, s // 2 :: s] for f in frames])
         cat = np.stack([f.category[s // 2 :: s, s // 2 :: s] for f in frames])
-        return depth, cat == np.asarray(categories)[:, None, None]
+        return depth, cat == np.asarray(categories)[:, None, None], cat == FLOOR
 
 
 class CnnPerception:
-    """Depth and segmentation (argmax) predicted from the RGB frame by a trained network."""
+    """Depth and the target's mask predicted from the RGB frame by a trained network.
+
+    A pixel is the target where the network gives the question's category a probability of at
+    least ``confidence``: the argmax alone fires on a rare category in most frames where it is
+    absent (a class-balanced segmentation trades precision for recall).
+    """
 
     name = "cnn"
     needs_semantic = False
+    min_pixels = TARGET_PIXELS
 
-    min_pixels = CNN_TARGET_PIXELS
-
-    def __init__(self, model: torch.nn.Module):
+    def __init__(self, model: torch.nn.Module, confidence: float = CNN_CONFIDENCE):
         """A :class:`~eqa.models.perception.PerceptionNet` (``eqa train perception``)."""
         self.model = model.eval()
+        self.confidence = confidence
 
     @torch.inference_mode()
-    def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """(N, h, w) predicted depth (m) and target masks from the frames' RGB."""
+    def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, ...]:
+        """(N, h, w) predicted depth (m), target and floor masks from the frames' RGB."""
         rgb = torch.from_numpy(np.stack([f.rgb for f in frames])).permute(0, 3, 1, 2)
         out = self.model(rgb.float().div_(255.0))
-        seg = out["seg"].argmax(1).numpy()
-        return out["depth"].numpy(), seg == np.asarray(categories)[:, None, None]
+        cats = torch.as_tensor(categories)
+        seg = out["seg"].softmax(1)
+        prob = seg[torch.arange(len(frames)), cats.clamp(min=0)]
+        mask = (prob >= self.confidence) & (cats >= 0)[:, None, None]
+        floor = seg.argmax(1) == FLOOR
+        return out["depth"].numpy(), mask.numpy(), floor.numpy()
 
 
 @dataclass
@@ -186,7 +198,7 @@ class ModularAgent(Agent):
 
     def observe(self, idx, frames: list, poses: list) -> None:
         """Map the frames episodes ``idx`` see from ``poses`` ([x, y, heading])."""
-        depth, mask = self.perception(frames, [self.categories[i] for i in idx])
+        depth, mask, floor = self.perception(frames, [self.categories[i] for i in idx])
         h, w = depth.shape[1:]
         right, up = _rays(h, w)
         for k, i in enumerate(idx):
@@ -194,7 +206,7 @@ class ModularAgent(Agent):
             if i not in self.maps:
                 self.maps[i] = _Map(origin=(float(x), float(y)))
             self.pose[i] = (float(x), float(y), int(hd))
-            self._integrate(self.maps[i], depth[k], mask[k], right, up, x, y, hd)
+            self._integrate(self.maps[i], depth[k], mask[k], floor[k], right, up, x, y, hd)
 
     def bumped(self, i: int) -> None:
         """Episode ``i``'s last forward move collided: the cell ahead is an obstacle."""
@@ -210,7 +222,7 @@ class ModularAgent(Agent):
             m.stuck += 1
 
     @staticmethod
-    def _integrate(m: _Map, depth, mask, right, up, x, y, hd) -> None:
+    def _integrate(m: _Map, depth, mask, floor, right, up, x, y, hd) -> None:
         yaw = hd * 2 * math.pi / N_HEADINGS
         c, s = math.cos(yaw), math.sin(yaw)
         z = np.where(np.isfinite(depth), depth, np.inf).astype(np.float64)
@@ -220,9 +232,10 @@ class ModularAgent(Agent):
         gy = y + z * (s - right * c)
         planar = z * np.sqrt(1.0 + right**2)
         near = planar < MAX_RANGE
-        body = near & (height > BODY[0]) & (height < BODY[1])
-        # Free space: each column's ray up to its nearest body-height pixel (or the range).
-        hit = np.where(body, planar, np.inf).min(axis=0)
+        body = near & (height > BODY[0]) & (height < BODY[1]) & ~floor
+        # Free space: each column's ray up to its nearest body-height pixels (the HIT_PIXELS-th
+        # nearest, so that one wrong depth does not close a column), or the range.
+        hit = np.partition(np.where(body, planar, np.inf), HIT_PIXELS - 1, axis=0)[HIT_PIXELS - 1]
         reach = np.minimum(hit, MAX_RANGE)
         cols = np.arange(depth.shape[1])
         steps = np.arange(0.0, MAX_RANGE, CELL / 2)
@@ -235,8 +248,11 @@ class ModularAgent(Agent):
         fy = (y + steps[None, :] * dys[:, None])[ok]
         i, j = m.cell(fx, fy)
         m.add(m.free, i, j)
-        i, j = m.cell(gx[body], gy[body])
-        m.add(m.occupied, i, j, 2.0)
+        # Obstacles: where each column's ray ends (a laser scan at body height); a pixel-wise
+        # obstacle map smears a noisy depth's errors into a band that closes every frontier.
+        wall = np.isfinite(hit) & (hit < MAX_RANGE)
+        i, j = m.cell(x + hit[wall] * dxs[wall], y + hit[wall] * dys[wall])
+        m.add(m.occupied, i, j, 3.0)
         tgt = mask & near
         i, j = m.cell(gx[tgt], gy[tgt])
         m.add(m.target, i, j)
