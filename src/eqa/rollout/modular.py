@@ -55,7 +55,9 @@ HIT_PIXELS = 3  # a column's free ray ends at its 3rd-nearest obstacle pixel
 INFLATE = 2  # obstacle cells grown by this many cells (the agent's radius, 0.15 m)
 UNKNOWN_COST = 2.0  # a step through unmapped space costs this many mapped steps
 TARGET_PIXELS = 12  # target pixels (perception's resolution) mapped before going there
-CNN_CONFIDENCE = 0.5  # (val: 0.7 with 40 pixels stopped less and ended farther) the probability of the category that makes a target pixel
+# The perception net's probability of the category that makes a target pixel (on val, 0.7 with
+# 40 pixels stopped less and ended farther).
+CNN_CONFIDENCE = 0.5
 STUCK_RADIUS, STUCK_BUMPS = 1.5, 2  # this near the target, this many bumps: stop where it is
 STOP_RADIUS = 0.5  # the goal: cells within this of a mapped target cell (the target margin)
 FRONTIER_MIN = 1.0  # frontier cells nearer than this (m) are ignored (the floor at one's feet)
