@@ -1,0 +1,66 @@
+"""Tune the modular navigator on a slice of the val split (what README's "What we tried" quotes).
+
+Usage (from the repository root, after `make demo` or `make test` made .venv):
+
+    .venv/bin/python bench/modular_val.py --row Modular-True --houses 3:8 \
+        --set '{}' --set '{"FRONTIER_MIN": 1.5}'
+    .venv/bin/python bench/modular_val.py --row Modular-CNN --houses 3:8 --confidence 0.5 0.7
+
+Each ``--set`` patches constants of eqa.rollout.modular for one run; each ``--confidence`` is a
+run of Modular-CNN at that target probability. Prints accuracy, d_T, %stop and %vis per spawn
+for the houses ``A:B`` of the sorted val split, answered by the shipped VQA. One process, one
+core: about 90 s per run of 5 houses for Modular-True, 4-7 minutes for Modular-CNN.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from eqa.evaluate.nav import aggregate
+from eqa.models.checkpoint import SHIPPED
+from eqa.rollout import modular
+from eqa.rollout.episodes import HouseJob, RolloutWorker
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument("--row", choices=modular.MODULAR_ROWS, default="Modular-True")
+    ap.add_argument("--houses", default="3:8", help="A:B, a slice of the sorted val houses")
+    ap.add_argument("--set", action="append", default=[], help="JSON of constants to patch")
+    ap.add_argument("--confidence", type=float, nargs="*", default=[])
+    args = ap.parse_args()
+    w = RolloutWorker(args.data, str(SHIPPED / "cnn.pt"), str(SHIPPED / "vqa.pt"), {})
+    ds = w.dataset
+    types = {q["id"]: q["type"] for qs in ds["questions"].values() for q in qs}
+    a, b = map(int, args.houses.split(":"))
+    houses = sorted(ds["splits"]["val"])[a:b]
+    runs = [("set", json.loads(s)) for s in args.set or ["{}"]]
+    runs += [("confidence", c) for c in args.confidence]
+    base = {k: getattr(modular, k) for kind, v in runs if kind == "set" for k in v}
+    for kind, v in runs:
+        for k, val in base.items():
+            setattr(modular, k, val)
+        if kind == "set":
+            for k, val in v.items():
+                setattr(modular, k, val)
+        w._perceptions.pop(args.row, None)
+        if kind == "confidence":
+            w.perception(args.row).confidence = v
+        t0, eps = time.perf_counter(), []
+        for hid in houses:
+            qs = [q["id"] for q in ds["questions"].get(hid, [])]
+            eps += w.run_house(HouseJob(hid, qs, ["T10", "T30", "T50"], [args.row]))[0]
+        cells = aggregate(eps, types)["rows"][args.row]
+        line = "  ".join(
+            f"{sp}: acc {c['accuracy'] * 100:4.1f} dT {c['d_T']:.2f} stop {c['stop'] * 100:3.0f}"
+            f" vis {c['visible'] * 100:3.0f}"
+            for sp, c in cells.items()
+        )
+        print(f"{kind} {json.dumps(v)} ({time.perf_counter() - t0:.0f} s)  {line}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
