@@ -68,8 +68,9 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     # The oracle row keeps the paper's VQA: its answers do not change.
     assert out["rows"]["ShortestPath+VQA"] == paper_vqa["rows"]["ShortestPath+VQA"]
     rows = {"Reactive", "LSTM", "Reactive+Q", "LSTM+Q", "PACMAN+Q", "PACMAN-RL+Q",
-            "LSTM+Q-DAgger", "LSTM+Q-PPO", "Forward-only", "Random",
+            "LSTM+Q-DAgger", "LSTM+Q-PPO", "Modular-True", "Forward-only", "Random",
             "ShortestPath+VQA"}  # fmt: skip
+    # Modular-CNN needs perception.pt, which this run has not trained: left out by default.
     assert set(out["rows"]) == rows and out["questions"] > 0
     for row in rows:
         for s in SPAWNS:

@@ -125,6 +125,14 @@ def test_the_viewer_replays_a_recorded_episode_from_its_own_spawn(client):
     assert c.get("/api/watch", params={**q, "spawn": other}).status_code == 404
 
 
+def test_the_viewer_shows_the_modular_navigator(client):
+    c, drive = client
+    q = drive.tasks("test")[0]
+    w = c.get("/api/watch", params={"question": q[0], "spawn": q[1], "row": "Modular-True"})
+    assert w.status_code == 200, w.text
+    assert w.json()["actions"] and set(w.json()["actions"]) <= {"forward", "left", "right", "stop"}
+
+
 def test_eval_counts_people_but_not_tests(data, tiny_run):
     from eqa.evaluate.nav import eval_nav
 

@@ -41,6 +41,7 @@ from eqa.house.model import House, load_house
 from eqa.models.checkpoint import SHIPPED, load_encoder
 from eqa.params import AGENT
 from eqa.rollout.episodes import HouseJob, RolloutWorker, distance_at, question_region, spawn_index
+from eqa.rollout.modular import MODULAR_ROWS, PERCEPTION_CKPT
 from eqa.sim.agent import N_HEADINGS, STOP, Collider, Pose, step_pose
 from eqa.sim.render import Renderer
 from eqa.sim.views import topdown_frame
@@ -368,8 +369,10 @@ class WatchService:
         self.cache: dict[tuple, dict] = {}
 
     def rows(self) -> list[str]:
-        """The rows a viewer can pick: the shipped navigators, the baselines, HumanNav."""
-        return [*self.navs, "Forward-only", "Random", "ShortestPath+VQA", "HumanNav"]
+        """The rows a viewer can pick: the navigators, the modular ones, the baselines, HumanNav."""
+        perception = (self.drive.ckpt_dir / PERCEPTION_CKPT).exists()
+        modular = [r for r in MODULAR_ROWS if r != "Modular-CNN" or perception]
+        return [*self.navs, *modular, "Forward-only", "Random", "ShortestPath+VQA", "HumanNav"]
 
     def human_episodes(self, qid: str) -> list[dict[str, Any]]:
         """The finished recorded episodes of ``qid`` (any operator; test ones included)."""
