@@ -168,6 +168,11 @@ class _Map:
         return slice(r0, r1), slice(c0, c1)
 
 
+def _off_heading(bearing, hd: int):
+    """Signed angle (radians, in [-pi, pi)) from heading index ``hd`` to ``bearing``."""
+    return (bearing - hd * 2 * math.pi / N_HEADINGS + math.pi) % (2 * math.pi) - math.pi
+
+
 def _rays(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     """Per pixel, the camera-frame offsets (right, up) per metre of depth."""
     t = math.tan(math.radians(AGENT.vfov_deg) / 2)
@@ -229,9 +234,6 @@ class ModularAgent(Agent):
         c, s = math.cos(yaw), math.sin(yaw)
         z = np.where(np.isfinite(depth), depth, np.inf).astype(np.float64)
         height = AGENT.camera_height + z * up
-        # ground positions: camera + z * forward + z * right_offset * right_vector (sin, -cos)
-        gx = x + z * (c + right * s)
-        gy = y + z * (s - right * c)
         planar = z * np.sqrt(1.0 + right**2)
         near = planar < MAX_RANGE
         body = near & (height > BODY[0]) & (height < BODY[1]) & ~floor
@@ -256,7 +258,9 @@ class ModularAgent(Agent):
         i, j = m.cell(x + hit[wall] * dxs[wall], y + hit[wall] * dys[wall])
         m.add(m.occupied, i, j, 3.0)
         tgt = mask & near
-        i, j = m.cell(gx[tgt], gy[tgt])
+        # ground positions: camera + z * forward + z * right_offset * right_vector (sin, -cos)
+        zt, rt = z[tgt], right[tgt]
+        i, j = m.cell(x + zt * (c + rt * s), y + zt * (s - rt * c))
         m.add(m.target, i, j)
         ai, aj = m.cell(np.array([x]), np.array([y]))
         m.add(m.free, ai, aj, 5.0)
@@ -322,9 +326,7 @@ class ModularAgent(Agent):
         ok = np.isfinite(d) & (far if (far & np.isfinite(d)).any() else True)
         if not ok.any():
             return TURN_LEFT  # hemmed in on the map: look around
-        yaw = local.hd * 2 * math.pi / N_HEADINGS
-        bearing = np.arctan2(cy - local.y, cx - local.x)
-        turn = np.abs((bearing - yaw + math.pi) % (2 * math.pi) - math.pi)
+        turn = np.abs(_off_heading(np.arctan2(cy - local.y, cx - local.x), local.hd))
         cost = d * CELL / AGENT.forward_step + turn * ACTIONS_PER_RAD
         cost[~ok] = np.inf
         k = int(np.argmin(cost))
@@ -336,8 +338,7 @@ class ModularAgent(Agent):
 
     @staticmethod
     def _face(bearing: float, hd: int) -> int:
-        yaw = hd * 2 * math.pi / N_HEADINGS
-        diff = (bearing - yaw + math.pi) % (2 * math.pi) - math.pi
+        diff = _off_heading(bearing, hd)
         if abs(diff) <= FACE_TOLERANCE:
             return STOP
         return TURN_LEFT if diff > 0 else TURN_RIGHT
@@ -421,8 +422,7 @@ class _Local:
                 pi, pj = ci, cj
                 break
         bearing = math.atan2(pi - li, pj - lj)
-        yaw = self.hd * 2 * math.pi / N_HEADINGS
-        diff = (bearing - yaw + math.pi) % (2 * math.pi) - math.pi
+        diff = _off_heading(bearing, self.hd)
         if abs(diff) <= FACE_TOLERANCE * 2:
             return FORWARD
         return TURN_LEFT if diff > 0 else TURN_RIGHT
