@@ -58,19 +58,7 @@ def cnn(
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """Multitask pretraining (segmentation, depth, RGB); writes RUN/cnn.pt and a picture."""
-    from eqa.train.cnn import CNNConfig, train_cnn
-    from eqa.train.common import make_config
-
-    _train(
-        lambda: make_config(CNNConfig, preset, "cnn", seed=seed, epochs=epochs),
-        lambda cfg: train_cnn(cfg, data, run, progress=progress_bar),
-        as_json,
-        lambda m: (
-            f"val: segmentation mIoU {m['seg_miou']:.3f}, depth error "
-            f"{m['depth_abs_error_m']:.3f} m, RGB error {m['rgb_abs_error']:.3f}; "
-            f"{run}/cnn.pt, {run}/cnn_predictions.png"
-        ),
-    )
+    _train_frames("cnn", data, run, preset, seed, epochs, as_json)
 
 
 @app.command()
@@ -85,16 +73,22 @@ def perception(
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """The modular navigator's perception (segmentation and depth from RGB); RUN/perception.pt."""
+    _train_frames("perception", data, run, preset, seed, epochs, as_json)
+
+
+def _train_frames(kind: str, data, run, preset, seed, epochs, as_json) -> None:
+    """`train cnn` and `train perception`: one trainer, the same frames and metrics."""
     from eqa.train.cnn import CNNConfig, train_cnn
     from eqa.train.common import make_config
 
     _train(
-        lambda: make_config(CNNConfig, preset, "perception", seed=seed, epochs=epochs),
-        lambda cfg: train_cnn(cfg, data, run, progress=progress_bar, kind="perception"),
+        lambda: make_config(CNNConfig, preset, kind, seed=seed, epochs=epochs),
+        lambda cfg: train_cnn(cfg, data, run, progress=progress_bar, kind=kind),
         as_json,
         lambda m: (
             f"val: segmentation mIoU {m['seg_miou']:.3f}, depth error "
-            f"{m['depth_abs_error_m']:.3f} m; {run}/perception.pt, {run}/perception_predictions.png"
+            f"{m['depth_abs_error_m']:.3f} m, RGB error {m['rgb_abs_error']:.3f}; "
+            f"{run}/{kind}.pt, {run}/{kind}_predictions.png"
         ),
     )
 
