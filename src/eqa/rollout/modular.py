@@ -113,10 +113,17 @@ class CnnPerception:
         rgb = torch.from_numpy(np.stack([f.rgb for f in frames])).permute(0, 3, 1, 2)
         out = self.model(rgb.float().div_(255.0))
         cats = torch.as_tensor(categories)
-        seg = out["seg"].softmax(1)
-        prob = seg[torch.arange(len(frames)), cats.clamp(min=0)]
-        mask = (prob >= self.confidence) & (cats >= 0)[:, None, None]
-        floor = seg.argmax(1) == FLOOR
+        seg = out["seg"]
+        top = seg.amax(1)
+        logit = seg[torch.arange(len(frames)), cats.clamp(min=0)]
+        # A probability above one half is the argmax's: only those pixels need the softmax's
+        # normaliser (the whole softmax cost as much as the network's forward pass).
+        mask = (logit >= top) if self.confidence > 0.5 else torch.ones_like(top, dtype=torch.bool)
+        mask &= (cats >= 0)[:, None, None]
+        b, i, j = mask.nonzero(as_tuple=True)
+        norm = seg.permute(0, 2, 3, 1)[b, i, j].logsumexp(1)
+        mask[b, i, j] = logit[b, i, j] - norm >= math.log(self.confidence)
+        floor = seg[:, FLOOR] >= top
         return out["depth"].numpy(), mask.numpy(), floor.numpy()
 
 
@@ -361,6 +368,8 @@ class _Local:
     blocked: np.ndarray
     known: np.ndarray
     _graph: csr_matrix | None = None
+    _field: np.ndarray | None = None  # Dijkstra from the agent, flat, and its predecessors
+    _pred: np.ndarray | None = None
 
     def centre(self, i, j) -> tuple[float, float]:
         """World position of window cell (i, j)."""
@@ -370,47 +379,43 @@ class _Local:
         """8-connected graph over the unblocked cells; entering an unknown cell costs more."""
         if self._graph is None:
             h, w = self.blocked.shape
-            idx = np.arange(h * w).reshape(h, w)
-            cost = np.where(self.known, 1.0, UNKNOWN_COST)
-            rows, cols, vals = [], [], []
-            for di, dj in _NEIGHBOURS:
-                a = (slice(max(0, -di), h - max(0, di)), slice(max(0, -dj), w - max(0, dj)))
-                b = (slice(max(0, di), h - max(0, -di)), slice(max(0, dj), w - max(0, -dj)))
-                ok = ~self.blocked[a] & ~self.blocked[b]
-                rows.append(idx[a][ok])
-                cols.append(idx[b][ok])
-                vals.append(cost[b][ok] * math.hypot(di, dj))
-            n = h * w
-            data = (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols)))
-            self._graph = csr_matrix(data, shape=(n, n))
+            # Edges listed node by node (row-major), so the CSR arrays need no sorting.
+            free = np.pad(~self.blocked, 1, constant_values=False)
+            cost = np.pad(np.where(self.known, 1.0, UNKNOWN_COST), 1)
+            ok = np.empty((h, w, len(_NEIGHBOURS)), bool)
+            val = np.empty((h, w, len(_NEIGHBOURS)))
+            for k, (di, dj) in enumerate(_NEIGHBOURS):
+                ok[:, :, k] = free[1 + di : 1 + di + h, 1 + dj : 1 + dj + w]
+                val[:, :, k] = cost[1 + di : 1 + di + h, 1 + dj : 1 + dj + w] * math.hypot(di, dj)
+            ok &= ~self.blocked[:, :, None]
+            offsets = np.array([di * w + dj for di, dj in _NEIGHBOURS])
+            cols = (np.arange(h * w).reshape(h, w, 1) + offsets)[ok]
+            indptr = np.concatenate([[0], np.cumsum(ok.sum(2).ravel())])
+            self._graph = csr_matrix((val[ok], cols, indptr), shape=(h * w, h * w))
         return self._graph
 
     def field_from(self) -> np.ndarray:
         """Path lengths (cells) from the agent to every window cell."""
-        src = self.ai * self.blocked.shape[1] + self.aj
-        return dijkstra(self.graph(), indices=src).reshape(self.blocked.shape)
+        if self._field is None:
+            src = self.ai * self.blocked.shape[1] + self.aj
+            self._field, self._pred = dijkstra(self.graph(), indices=src, return_predecessors=True)
+        return self._field.reshape(self.blocked.shape)
 
     def toward(self, goal: np.ndarray) -> int | None:
         """The action that follows the shortest path to ``goal``; None if it is unreachable."""
-        src = np.flatnonzero(goal)
-        dist = dijkstra(self.graph().T, indices=src, min_only=True).reshape(goal.shape)
-        li, lj = self.ai, self.aj
-        if not np.isfinite(dist[li, lj]):
+        dist = np.where(goal, self.field_from(), np.inf)
+        k = int(np.argmin(dist))
+        if not np.isfinite(dist.flat[k]):
             return None
-        # Walk down the field a few cells; head for the farthest cell of that walk in a clear
-        # straight line (heading for its end would cut the corners of what the path avoids).
-        path = [(li, lj)]
-        h, w = dist.shape
-        for _ in range(LOOKAHEAD):
-            pi, pj = path[-1]
-            best = (dist[pi, pj], pi, pj)
-            for di, dj in _NEIGHBOURS:
-                ni, nj = pi + di, pj + dj
-                if 0 <= ni < h and 0 <= nj < w and dist[ni, nj] < best[0]:
-                    best = (dist[ni, nj], ni, nj)
-            if best[1:] == (pi, pj):
-                break
-            path.append((best[1], best[2]))
+        # The path back from the nearest goal cell; the agent heads for the farthest of its
+        # first few cells in a clear straight line (heading for a far cell would cut the corners
+        # of what the path avoids).
+        cells = [k]
+        while self._pred[cells[-1]] >= 0:
+            cells.append(int(self._pred[cells[-1]]))
+        w = self.blocked.shape[1]
+        path = [divmod(c, w) for c in cells[::-1][: LOOKAHEAD + 1]]
+        li, lj = self.ai, self.aj
         if len(path) == 1:
             return None
         pi, pj = path[1]
