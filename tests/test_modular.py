@@ -125,3 +125,29 @@ def test_cnn_perception_marks_the_target_only_where_the_network_is_confident():
     assert np.all(depth == 2.0)
     _, none, _ = CnnPerception(Fixed())([frame], [-1])  # a question naming no object
     assert not none.any()
+
+
+def test_perception_training_keeps_its_best_val_epoch_and_anneals_the_rate(
+    tiny, tmp_path, monkeypatch
+):
+    import torch
+
+    from eqa.models.checkpoint import load_checkpoint
+    from eqa.train import cnn
+    from eqa.train.common import make_config
+
+    scores = iter([0.4, 0.1])  # val mIoU of epochs 1 and 2: the first is the one to keep
+    real = cnn.evaluate_cnn
+    monkeypatch.setattr(
+        cnn, "evaluate_cnn", lambda model, val: {**real(model, val), "seg_miou": next(scores)}
+    )
+    cfg = make_config(cnn.CNNConfig, "tiny", "perception", epochs=2)
+    assert cfg.keep_best and cfg.cosine
+    metrics = cnn.train_cnn(cfg, tiny, tmp_path, kind="perception")
+    assert metrics["epoch"] == 1 and metrics["seg_miou"] == 0.4
+    shipped = load_checkpoint(tmp_path / "perception.pt")
+    last = load_checkpoint(tmp_path / "perception_last.pt")
+    assert shipped["metrics"]["epoch"] == 1 and last["epoch"] == 2
+    differs = [not torch.equal(shipped["model"][k], v) for k, v in last["model"].items()]
+    assert any(differs)  # the second epoch's weights were not shipped
+    assert last["optimizer"]["param_groups"][0]["lr"] < 0.1 * cfg.lr  # near zero at the end

@@ -65,6 +65,11 @@ FACE_TOLERANCE = math.radians(AGENT.turn_deg / 2)
 LOOKAHEAD = 10  # cells down the path the agent heads for
 WINDOW_PAD = 8  # cells around the mapped area that planning looks at
 ACTIONS_PER_RAD = N_HEADINGS / (2 * math.pi)
+# Frontier scores, in actions: a frontier whose bearing from the spawn is this many radians off
+# the spawn's heading costs HEADING_PRIOR times the turns of that angle more; one with unknown
+# space all around it (GAIN_RADIUS, m) this many actions less.
+HEADING_PRIOR = 0.0
+FRONTIER_GAIN, GAIN_RADIUS = 0.0, 1.5
 
 
 def question_category(program: list[dict]) -> str | None:
@@ -138,6 +143,7 @@ class _Map:
     )
     target: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), np.float32))
     bumps: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), bool))
+    heading: int = 0  # at the spawn
     goal: tuple[int, int] | None = None  # the frontier cell being explored toward
     stuck: int = 0  # bumps since the target was mapped
     box: list = field(default_factory=lambda: [MAP_CELLS, -1, MAP_CELLS, -1])  # i0 i1 j0 j1 seen
@@ -218,7 +224,7 @@ class ModularAgent(Agent):
         for k, i in enumerate(idx):
             x, y, hd = poses[k]
             if i not in self.maps:
-                self.maps[i] = _Map(origin=(float(x), float(y)))
+                self.maps[i] = _Map(origin=(float(x), float(y)), heading=int(hd))
             self.pose[i] = (float(x), float(y), int(hd))
             self._integrate(self.maps[i], depth[k], mask[k], floor[k], right, up, x, y, hd)
 
@@ -335,6 +341,13 @@ class ModularAgent(Agent):
             return TURN_LEFT  # hemmed in on the map: look around
         turn = np.abs(_off_heading(np.arctan2(cy - local.y, cx - local.x), local.hd))
         cost = d * CELL / AGENT.forward_step + turn * ACTIONS_PER_RAD
+        if HEADING_PRIOR:
+            off = _off_heading(np.arctan2(cy - m.origin[1], cx - m.origin[0]), m.heading)
+            cost += HEADING_PRIOR * np.abs(off) * ACTIONS_PER_RAD
+        if FRONTIER_GAIN:
+            size = 2 * int(round(GAIN_RADIUS / CELL)) + 1
+            unknown = ndimage.uniform_filter((~local.known).astype(np.float32), size, mode="constant", cval=1.0)
+            cost -= FRONTIER_GAIN * unknown[fi, fj]
         cost[~ok] = np.inf
         k = int(np.argmin(cost))
         m.goal = (int(fi[k]) + r0, int(fj[k]) + c0)

@@ -13,6 +13,7 @@ final model with its config, metrics and the dataset's fingerprint).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,6 +64,10 @@ class CNNConfig:
     """Weight of the RGB reconstruction loss."""
     balanced: bool = False
     """Weight each class's segmentation loss by 1 / sqrt(its pixel frequency) in the frames."""
+    cosine: bool = False
+    """Anneal the learning rate from ``lr`` to zero over the run, on a cosine, step by step."""
+    keep_best: bool = False
+    """Save the epoch with the best val mIoU, not the last (the val frames choose it)."""
 
 
 def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray):
@@ -169,6 +174,7 @@ def train_cnn(
     last = run_dir / f"{kind}_last.pt"
     ck = resume(last, cfg, model, opt, gen, dataset=dataset["fingerprint"])
     epoch0 = ck["epoch"] if ck else 0
+    best = ck.get("best") if ck else None  # {"epoch", "model", "metrics"} of the best val mIoU
     hparams = ("val/seg_miou", "val/depth_abs_error_m")
     log = Logger(run_dir / f"tb_{kind}", cfg, hparams, active=r.main)
     steps_per_epoch = int(np.ceil(cfg.train_frames / cfg.batch))
@@ -181,6 +187,10 @@ def train_cnn(
             for s in range(steps_per_epoch):
                 idx = np.sort(order[s * cfg.batch : (s + 1) * cfg.batch])
                 mine = r.shard(idx)
+                if cfg.cosine:
+                    t = (epoch * steps_per_epoch + s) / (cfg.epochs * steps_per_epoch)
+                    for g in opt.param_groups:
+                        g["lr"] = cfg.lr * 0.5 * (1.0 + math.cos(math.pi * t))
                 opt.zero_grad()
                 values = dict.fromkeys(LOSS_TERMS, 0.0)
                 if len(mine):
@@ -199,10 +209,17 @@ def train_cnn(
                 adv(1)
             metrics = evaluate_cnn(model, val)
             log.epoch((epoch + 1) * steps_per_epoch, sums, metrics)
+            if cfg.keep_best and (best is None or metrics["seg_miou"] > best["metrics"]["seg_miou"]):
+                state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                best = {"epoch": epoch + 1, "model": state, "metrics": dict(metrics)}
             if r.main:
                 save_last(
-                    last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"]
-                )
+                    last, cfg, model, opt, gen, epoch=epoch + 1, dataset=dataset["fingerprint"],
+                    best=best,
+                )  # fmt: skip
+    if cfg.keep_best and best is not None:
+        model.load_state_dict(best["model"])
+        metrics = {**best["metrics"], "epoch": best["epoch"]}
     if not metrics:
         metrics = evaluate_cnn(model, val)
     metrics["train_seconds"] = round(time.perf_counter() - t0, 1)
