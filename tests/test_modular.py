@@ -151,3 +151,30 @@ def test_perception_training_keeps_its_best_val_epoch_and_anneals_the_rate(
     differs = [not torch.equal(shipped["model"][k], v) for k, v in last["model"].items()]
     assert any(differs)  # the second epoch's weights were not shipped
     assert last["optimizer"]["param_groups"][0]["lr"] < 0.1 * cfg.lr  # near zero at the end
+
+
+def test_exploration_prefers_the_way_the_agent_faced_at_its_spawn(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import TURN_LEFT, TURN_RIGHT
+
+    # An east-west corridor around the spawn, open at both ends; the agent spawned facing east
+    # (heading 0) and now faces north. The west end is one cell nearer.
+    m = _Map(origin=(0.0, 0.0), heading=0)
+    i0, j0 = m.cell(0.05, 0.05)
+    js = np.arange(j0 - 14, j0 + 16)
+    for di in range(-3, 4):
+        m.add(m.free, np.full(len(js), i0 + di), js)
+    for di in (-4, 4):
+        m.add(m.occupied, np.full(len(js), i0 + di), js, 3.0)
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[-1])
+
+    def first_action() -> int:
+        agent.maps[0] = m
+        m.goal = None
+        agent.pose[0] = (0.05, 0.05, N_HEADINGS // 4)
+        return agent._decide(0)
+
+    assert first_action() == TURN_RIGHT  # toward the east end, ahead of the spawn's heading
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    assert first_action() == TURN_LEFT  # without the prior: the nearer, west end

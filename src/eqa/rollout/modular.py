@@ -17,8 +17,9 @@ learned. Every step the agent
    ahead as an obstacle;
 3. **plans**: once enough target pixels are mapped, the goal is every cell within
    :data:`STOP_RADIUS` of them; before that, the frontier between mapped free space and the
-   unknown, scored by its path length plus the turns to face it (both in actions, so the agent
-   prefers to keep going the way it faces, which is the expert's heading at the spawn);
+   unknown, scored by its path length plus the turns to face it plus the turns between its
+   bearing from the spawn and the spawn's heading (all in actions: the agent prefers to keep
+   going the way it faces, and the way it faced at the spawn, which is the expert's heading);
    a Dijkstra field over the map (unknown cells cost more) gives the direction to go;
 4. **acts**: turns toward that direction, else steps forward; at the goal it turns to face the
    object's mapped centre and stops (also when it keeps bumping within 1.5 m of it: the object
@@ -65,10 +66,12 @@ FACE_TOLERANCE = math.radians(AGENT.turn_deg / 2)
 LOOKAHEAD = 10  # cells down the path the agent heads for
 WINDOW_PAD = 8  # cells around the mapped area that planning looks at
 ACTIONS_PER_RAD = N_HEADINGS / (2 * math.pi)
-# Frontier scores, in actions: a frontier whose bearing from the spawn is this many radians off
-# the spawn's heading costs HEADING_PRIOR times the turns of that angle more; one with unknown
-# space all around it (GAIN_RADIUS, m) this many actions less.
-HEADING_PRIOR = 0.0
+# Frontier scores, in actions. A frontier whose bearing from the spawn is off the spawn's heading
+# costs HEADING_PRIOR times the turns of that angle more: the benchmark spawns an agent facing
+# along the expert's path, as Forward-only exploits (val houses 3-12, Modular-True: d_T 0.45 /
+# 1.78 / 4.77 m without, 0.24 / 1.14 / 3.36 m with 1.0). One with unknown space all around it
+# (within GAIN_RADIUS, m) costs FRONTIER_GAIN actions less (0: on val, 10 and 20 did worse).
+HEADING_PRIOR = 1.0
 FRONTIER_GAIN, GAIN_RADIUS = 0.0, 1.5
 
 
@@ -346,7 +349,9 @@ class ModularAgent(Agent):
             cost += HEADING_PRIOR * np.abs(off) * ACTIONS_PER_RAD
         if FRONTIER_GAIN:
             size = 2 * int(round(GAIN_RADIUS / CELL)) + 1
-            unknown = ndimage.uniform_filter((~local.known).astype(np.float32), size, mode="constant", cval=1.0)
+            unknown = ndimage.uniform_filter(
+                (~local.known).astype(np.float32), size, mode="constant", cval=1.0
+            )
             cost -= FRONTIER_GAIN * unknown[fi, fj]
         cost[~ok] = np.inf
         k = int(np.argmin(cost))
@@ -423,9 +428,10 @@ class _Local:
         # The path back from the nearest goal cell; the agent heads for the farthest of its
         # first few cells in a clear straight line (heading for a far cell would cut the corners
         # of what the path avoids).
-        cells = [k]
-        while self._pred[cells[-1]] >= 0:
-            cells.append(int(self._pred[cells[-1]]))
+        pred, cells = self._pred, [k]
+        assert pred is not None  # field_from made it
+        while pred[cells[-1]] >= 0:
+            cells.append(int(pred[cells[-1]]))
         w = self.blocked.shape[1]
         path = [divmod(c, w) for c in cells[::-1][: LOOKAHEAD + 1]]
         li, lj = self.ai, self.aj

@@ -209,7 +209,9 @@ def train_cnn(
                 adv(1)
             metrics = evaluate_cnn(model, val)
             log.epoch((epoch + 1) * steps_per_epoch, sums, metrics)
-            if cfg.keep_best and (best is None or metrics["seg_miou"] > best["metrics"]["seg_miou"]):
+            if cfg.keep_best and (
+                best is None or metrics["seg_miou"] > best["metrics"]["seg_miou"]
+            ):
                 state = {k: v.detach().clone() for k, v in model.state_dict().items()}
                 best = {"epoch": epoch + 1, "model": state, "metrics": dict(metrics)}
             if r.main:
