@@ -124,9 +124,9 @@ class CnnPerception:
         seg = out["seg"]
         top = seg.amax(1)
         logit = seg[torch.arange(len(frames)), cats.clamp(min=0)]
-        # A probability above one half is the argmax's: only those pixels need the softmax's
-        # normaliser (the whole softmax cost as much as the network's forward pass).
-        mask = (logit >= top) if self.confidence > 0.5 else torch.ones_like(top, dtype=torch.bool)
+        # A probability of one half or more is the argmax's: only those pixels need the
+        # softmax's normaliser (the whole softmax cost as much as the network's forward pass).
+        mask = (logit >= top) if self.confidence >= 0.5 else torch.ones_like(top, dtype=torch.bool)
         mask &= (cats >= 0)[:, None, None]
         b, i, j = mask.nonzero(as_tuple=True)
         norm = seg.permute(0, 2, 3, 1)[b, i, j].logsumexp(1)
