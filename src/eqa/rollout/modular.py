@@ -69,10 +69,9 @@ ACTIONS_PER_RAD = N_HEADINGS / (2 * math.pi)
 # Frontier scores, in actions. A frontier whose bearing from the spawn is off the spawn's heading
 # costs HEADING_PRIOR times the turns of that angle more: the benchmark spawns an agent facing
 # along the expert's path, as Forward-only exploits (val houses 3-12, Modular-True: d_T 0.45 /
-# 1.78 / 4.77 m without, 0.24 / 1.14 / 3.36 m with 1.0). One with unknown space all around it
-# (within GAIN_RADIUS, m) costs FRONTIER_GAIN actions less (0: on val, 10 and 20 did worse).
+# 1.78 / 4.77 m without, 0.24 / 1.14 / 3.36 m with 1.0; an information-gain bonus did worse,
+# README "What we tried" item 5).
 HEADING_PRIOR = 1.0
-FRONTIER_GAIN, GAIN_RADIUS = 0.0, 1.5
 
 
 def question_category(program: list[dict]) -> str | None:
@@ -347,12 +346,6 @@ class ModularAgent(Agent):
         if HEADING_PRIOR:
             off = _off_heading(np.arctan2(cy - m.origin[1], cx - m.origin[0]), m.heading)
             cost += HEADING_PRIOR * np.abs(off) * ACTIONS_PER_RAD
-        if FRONTIER_GAIN:
-            size = 2 * int(round(GAIN_RADIUS / CELL)) + 1
-            unknown = ndimage.uniform_filter(
-                (~local.known).astype(np.float32), size, mode="constant", cval=1.0
-            )
-            cost -= FRONTIER_GAIN * unknown[fi, fj]
         cost[~ok] = np.inf
         k = int(np.argmin(cost))
         m.goal = (int(fi[k]) + r0, int(fj[k]) + c0)
