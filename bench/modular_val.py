@@ -49,6 +49,8 @@ def main() -> None:
         w._perceptions.pop(args.row, None)
         if kind == "confidence":
             w.perception(args.row).confidence = v
+        elif "CNN_CONFIDENCE" in v:  # the perception object took the default when made
+            w.perception(args.row).confidence = v["CNN_CONFIDENCE"]
         t0, eps = time.perf_counter(), []
         for hid in houses:
             qs = [q["id"] for q in ds["questions"].get(hid, [])]

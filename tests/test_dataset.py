@@ -135,3 +135,45 @@ def test_stats_report_the_margin_and_the_entropy_of_the_final_set(tiny):
     assert s["target_margin_m"] == load_config("tiny").target_margin
     assert s["kept_min_entropy"] >= 0.5
     assert "low answer entropy (final set)" in s["filters"]
+
+
+def test_object_views_look_at_the_house_objects_from_their_room(tiny, tmp_path):
+    """The perception network's object views: free poses in an object's room that see objects
+    up close far more often than random poses do; their share is part of the cache's key."""
+    import numpy as np
+
+    from eqa.data.cache import build_frames, frame_poses
+    from eqa.house.catalog import STRUCTURE
+    from eqa.house.grid import OccupancyGrid
+    from eqa.sim.agent import N_HEADINGS
+
+    ds = load_dataset(tiny)
+    poses = frame_poses(tiny, ds, "train", 60, 3, object_views=0.5)
+    assert len(poses) == 60
+    assert sum(p[4] for p in poses) == pytest.approx(30, abs=len(ds["splits"]["train"]))
+    assert poses == frame_poses(tiny, ds, "train", 60, 3, object_views=0.5)  # deterministic
+
+    def shows_object(share: float) -> float:
+        seen, current = [], None
+        with Renderer(96) as r:
+            for hid, x, y, heading, at_object in frame_poses(tiny, ds, "train", 40, 1, share):
+                if hid != current:
+                    house = load_house(house_path(tiny, ds, hid))
+                    grid, current = OccupancyGrid(house), hid
+                    r.load(house_mesh(house))
+                j, i = grid.world_to_cell(x, y)
+                assert grid.free[i, j] and at_object == (share == 1.0)
+                f = r.render(x, y, heading * 2 * math.pi / N_HEADINGS)
+                counts = np.bincount(f.category.ravel()) / f.category.size
+                seen.append(bool((counts[len(STRUCTURE) + 1 :] >= 0.01).any()))
+        return float(np.mean(seen))
+
+    looking, random = shows_object(1.0), shows_object(0.0)
+    assert looking >= 0.8 and looking > random + 0.2, (looking, random)
+    with pytest.raises(ValueError, match="object_views"):
+        frame_poses(tiny, ds, "train", 10, 0, object_views=1.5)
+    # A cache built with another share is rebuilt, not reused.
+    build_frames(tiny, ds, "train", 8, 32, 0, tmp_path / "f", object_views=0.0)
+    meta = json.loads((tmp_path / "f" / "meta.json").read_text())
+    build_frames(tiny, ds, "train", 8, 32, 0, tmp_path / "f", object_views=0.5)
+    assert json.loads((tmp_path / "f" / "meta.json").read_text())["key"] != meta["key"]

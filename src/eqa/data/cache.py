@@ -7,7 +7,9 @@ chunk and a cache built from something else is rebuilt, never reused.
 
 - Pretraining frames: random free positions in a split's houses, each facing the first of
   eight directions (from a random one) whose view is open -> ``rgb`` (N, S, S, 3) uint8,
-  ``seg`` (N, S, S) uint8 (semantic category), ``depth`` (N, S, S) float16 metres.
+  ``seg`` (N, S, S) uint8 (semantic category), ``depth`` (N, S, S) float16 metres. Optionally a
+  share of them look at a random object of the house instead (``object_views``), from a free
+  cell of its room between :data:`OBJECT_VIEW_RANGE` of its footprint.
 - VQA features: for every question, the frozen encoder's features of the last 5 frames of its
   expert path -> ``features`` (Q, 5, D) float32, rows in the order of ``meta.json``'s ``ids``.
 """
@@ -35,6 +37,8 @@ from eqa.sim.render import Renderer
 CHUNK = 256
 N_FRAMES = 5
 MIN_VIEW_DEPTH = 1.5  # m: pretraining frames look across a room, not into a wall
+OBJECT_VIEW_RANGE = (0.3, 2.5)  # m from an object's footprint that an object view stands
+OBJECT_VIEW_JITTER = 3  # headings (of 40) an object view turns off the object's centre, at most
 
 
 def _open(path: Path, shape: tuple, dtype, fresh: bool) -> np.memmap:
@@ -55,9 +59,16 @@ def _meta(folder: Path, key: dict) -> tuple[dict, bool]:
 
 
 def frame_poses(
-    folder, dataset: DatasetRecord, split: str, n: int, seed: int
-) -> list[tuple[str, float, float, int]]:
-    """``n`` random free (house, x, y, heading) in the split's houses, evenly spread."""
+    folder, dataset: DatasetRecord, split: str, n: int, seed: int, object_views: float = 0.0
+) -> list[tuple[str, float, float, int, bool]]:
+    """``n`` free (house, x, y, heading, looks_at_object) in the split's houses, evenly spread.
+
+    A share ``object_views`` of each house's poses look at one of its objects (drawn uniformly
+    over the objects, so small and rare ones get seen up close, as an agent sees its target);
+    the others are random (their heading is only where the open-view search starts).
+    """
+    if not 0.0 <= object_views <= 1.0:
+        raise ValueError(f"object_views is a share of the frames in [0, 1], got {object_views}")
     rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
     houses = dataset["splits"][split]
     per = [n // len(houses) + (1 if i < n % len(houses) else 0) for i in range(len(houses))]
@@ -65,12 +76,38 @@ def frame_poses(
     for hid, k in zip(houses, per, strict=True):
         if k == 0:
             continue
-        grid = OccupancyGrid(load_house(house_path(folder, dataset, hid)))
+        house = load_house(house_path(folder, dataset, hid))
+        grid = OccupancyGrid(house)
         cells = np.argwhere(grid.free)
-        for i, j in cells[rng.integers(len(cells), size=k)]:
+        n_obj = int(round(k * object_views)) if house.objects else 0
+        for i, j in cells[rng.integers(len(cells), size=k - n_obj)]:
             x, y = grid.cell_to_world(int(i), int(j))
-            poses.append((hid, x, y, int(rng.integers(N_HEADINGS))))
+            poses.append((hid, x, y, int(rng.integers(N_HEADINGS)), False))
+        for _ in range(n_obj):
+            poses.append((hid, *_object_view(grid, house, rng), True))
     return poses
+
+
+def _object_view(grid: OccupancyGrid, house, rng) -> tuple[float, float, int]:
+    """A free pose in an object's room facing it (give or take a few headings)."""
+    for _ in range(8):  # an object with no free cell in range: draw another
+        obj = house.objects[int(rng.integers(len(house.objects)))]
+        x0, y0, x1, y1 = obj.footprint
+        gx = np.maximum(np.maximum(x0 - grid.xs, grid.xs - x1), 0.0)[None, :]
+        gy = np.maximum(np.maximum(y0 - grid.ys, grid.ys - y1), 0.0)[:, None]
+        gap = np.hypot(gx, gy)
+        ok = grid.free & (grid.room_id == obj.room)
+        ok &= (gap >= OBJECT_VIEW_RANGE[0]) & (gap <= OBJECT_VIEW_RANGE[1])
+        cand = np.argwhere(ok)
+        if len(cand):
+            break
+    else:
+        cand = np.argwhere(grid.free)  # a house of unreachable objects: any free cell
+    i, j = cand[int(rng.integers(len(cand)))]
+    x, y = grid.cell_to_world(int(i), int(j))
+    yaw = math.atan2(obj.position[1] - y, obj.position[0] - x)
+    jitter = int(rng.integers(-OBJECT_VIEW_JITTER, OBJECT_VIEW_JITTER + 1))
+    return x, y, (round(yaw / (2 * math.pi / N_HEADINGS)) + jitter) % N_HEADINGS
 
 
 @locked("out", "frame cache")
@@ -83,8 +120,12 @@ def build_frames(
     seed: int,
     out,
     progress: Callable[[int], None] | None = None,
+    object_views: float = 0.0,
 ) -> dict[str, np.ndarray]:
-    """Render (or resume) the pretraining frames of ``split``; returns the memmaps."""
+    """Render (or resume) the pretraining frames of ``split``; returns the memmaps.
+
+    ``object_views``: the share of frames that look at an object (:func:`frame_poses`).
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     key = {
@@ -95,6 +136,9 @@ def build_frames(
         "dataset": dataset["fingerprint"],
         "min_view_depth": MIN_VIEW_DEPTH,
     }
+    if object_views:  # (absent from caches built before the option, which stay valid)
+        key |= {"object_views": object_views, "object_view_range": list(OBJECT_VIEW_RANGE)}
+        key["object_view_jitter"] = OBJECT_VIEW_JITTER
     meta, fresh = _meta(out, key)
     arrays = {
         "rgb": _open(out / "rgb.npy", (n, size, size, 3), np.uint8, fresh),
@@ -102,18 +146,19 @@ def build_frames(
         "depth": _open(out / "depth.npy", (n, size, size), np.float16, fresh),
     }
     if meta["done"] < n:
-        poses = frame_poses(data_dir, dataset, split, n, seed)
+        poses = frame_poses(data_dir, dataset, split, n, seed, object_views)
         with Renderer(size) as r:
             current = None
             for start in range(meta["done"], n, CHUNK):
                 for k in range(start, min(n, start + CHUNK)):
-                    hid, x, y, heading = poses[k]
+                    hid, x, y, heading, at_object = poses[k]
                     if hid != current:
                         r.load(house_mesh(load_house(house_path(data_dir, dataset, hid))))
                         current = hid
                     # Random poses often stare at a wall from a few cm; turn until the view
                     # opens up (median depth >= MIN_VIEW_DEPTH), trying eight directions.
-                    for turn in range(8):
+                    # (An object view keeps its heading.)
+                    for turn in range(1 if at_object else 8):
                         h = (heading + turn * N_HEADINGS // 8) % N_HEADINGS
                         f = r.render(x, y, h * 2 * math.pi / N_HEADINGS)
                         if np.median(f.depth) >= MIN_VIEW_DEPTH:

@@ -68,6 +68,9 @@ class CNNConfig:
     """Anneal the learning rate from ``lr`` to zero over the run, on a cosine, step by step."""
     keep_best: bool = False
     """Save the epoch with the best val mIoU, not the last (the val frames choose it)."""
+    object_views: float = 0.0
+    """Share of the train frames that look at a random object of their house from 0.3-2.5 m in
+    its room (the rest are random views; val frames stay random, so mIoU stays comparable)."""
 
 
 def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray):
@@ -159,13 +162,15 @@ def train_cnn(
     r = ranks()  # torchrun: this rank's share of every batch (eqa.train.distributed)
     bar = (progress if r.main else None) or silent
 
-    def frames(split: str, n: int, seed: int) -> dict[str, np.ndarray]:
+    def frames(split: str, n: int, seed: int, share: float = 0.0) -> dict[str, np.ndarray]:
         with bar(f"render {split} frames", n) as adv:
-            name = f"frames_{split}_{cfg.size}_{n}_{cfg.seed}"
-            return build_frames(data_dir, dataset, split, n, cfg.size, seed, cache / name, adv)
+            name = f"frames_{split}_{cfg.size}_{n}_{cfg.seed}" + (f"_obj{share:g}" if share else "")
+            return build_frames(
+                data_dir, dataset, split, n, cfg.size, seed, cache / name, adv, share
+            )
 
     with r.main_first():  # rank 0 renders the frame caches, the others read them
-        train = frames("train", cfg.train_frames, cfg.seed)
+        train = frames("train", cfg.train_frames, cfg.seed, cfg.object_views)
         val = frames("val", cfg.val_frames, cfg.seed + 1)
     gen = seed_everything(cfg.seed)
     model = KINDS[kind](len(SEMANTIC_NAMES))
@@ -187,8 +192,9 @@ def train_cnn(
             for s in range(steps_per_epoch):
                 idx = np.sort(order[s * cfg.batch : (s + 1) * cfg.batch])
                 mine = r.shard(idx)
+                step = epoch * steps_per_epoch + s
                 if cfg.cosine:
-                    t = (epoch * steps_per_epoch + s) / (cfg.epochs * steps_per_epoch)
+                    t = step / (cfg.epochs * steps_per_epoch)
                     for g in opt.param_groups:
                         g["lr"] = cfg.lr * 0.5 * (1.0 + math.cos(math.pi * t))
                 opt.zero_grad()
@@ -200,7 +206,6 @@ def train_cnn(
                 r.average_gradients(model)
                 opt.step()
                 values = {k: r.total(v) / len(idx) for k, v in values.items()}
-                step = epoch * steps_per_epoch + s
                 for k, v in values.items():
                     sums[f"loss_{k}"] = sums.get(f"loss_{k}", 0.0) + v / steps_per_epoch
                 if s % 20 == 0:
