@@ -61,6 +61,20 @@ def test_training_resumes_from_the_last_epoch(tiny, tmp_path):
     assert load_checkpoint(run / "cnn_last.pt")["epoch"] == 2
 
 
+def test_a_cosine_run_of_another_length_is_another_run():
+    """Resuming a cosine schedule with more epochs would bend it mid-run: start afresh."""
+    from dataclasses import asdict, replace
+
+    from eqa.train.cnn import CNNConfig
+    from eqa.train.common import make_config, same_run
+
+    cfg = make_config(CNNConfig, "tiny", "perception")
+    assert cfg.cosine
+    assert same_run(asdict(cfg), cfg) and not same_run(asdict(cfg), replace(cfg, epochs=9))
+    flat = replace(cfg, cosine=False)
+    assert same_run(asdict(flat), replace(flat, epochs=9))
+
+
 def test_bad_inputs_are_clear_errors(tiny, tmp_path):
     r = runner.invoke(
         app, ["train", "cnn", "--data", str(tiny), "--run", str(tmp_path), "--preset", "huge"]

@@ -39,10 +39,11 @@ def make_config(cls, preset: str, stage: str, **overrides):
 def same_run(saved: dict, cfg) -> bool:
     """True when a saved config describes the same run as ``cfg`` but for its length.
 
-    A run asked for more epochs (or RL iterations) than it had resumes from where it stopped.
+    A run asked for more epochs (or RL iterations) than it had resumes from where it stopped;
+    not a run with a cosine learning rate, whose schedule spans its whole length.
     """
-    length = ("epochs", "iterations", "rounds")
     now = asdict(cfg)
+    length = ("iterations", "rounds") if now.get("cosine") else ("epochs", "iterations", "rounds")
     return {k: v for k, v in saved.items() if k not in length} == {
         k: v for k, v in now.items() if k not in length
     }
