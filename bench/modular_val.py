@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 from eqa.evaluate.nav import aggregate
 from eqa.models.checkpoint import SHIPPED
@@ -27,12 +28,14 @@ from eqa.rollout.episodes import HouseJob, RolloutWorker
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of cnn.pt, vqa.pt, perception.pt")
     ap.add_argument("--row", choices=modular.MODULAR_ROWS, default="Modular-True")
     ap.add_argument("--houses", default="3:8", help="A:B, a slice of the sorted val houses")
     ap.add_argument("--set", action="append", default=[], help="JSON of constants to patch")
     ap.add_argument("--confidence", type=float, nargs="*", default=[])
     args = ap.parse_args()
-    w = RolloutWorker(args.data, str(SHIPPED / "cnn.pt"), str(SHIPPED / "vqa.pt"), {})
+    ckpt = Path(args.ckpt)
+    w = RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
     ds = w.dataset
     types = {q["id"]: q["type"] for qs in ds["questions"].values() for q in qs}
     a, b = map(int, args.houses.split(":"))

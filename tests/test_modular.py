@@ -179,3 +179,65 @@ def test_exploration_prefers_the_way_the_agent_faced_at_its_spawn(monkeypatch):
     assert first_action() == TURN_RIGHT  # toward the east end, ahead of the spawn's heading
     monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
     assert first_action() == TURN_LEFT  # without the prior: the nearer, west end
+
+
+def test_the_lure_maps_objects_that_share_a_room_and_draws_exploration_to_them(tiny, monkeypatch):
+    from eqa.rollout import modular
+    from eqa.rollout.modular import room_affinity
+    from eqa.sim.agent import TURN_LEFT, TURN_RIGHT
+
+    # Affinity: the share of rooms holding a c that also hold a t, from the houses' rooms.
+    ds = load_dataset(tiny, check_houses=False)
+    houses = [load_house(house_path(tiny, ds, h)) for h in ds["splits"]["train"]]
+    aff = room_affinity(houses)
+    rooms = [{SEMANTIC_ID[o.category] for o in h.objects if o.room == r.id} for h in houses
+             for r in h.rooms]  # fmt: skip
+    t, c = SEMANTIC_ID["sofa"], SEMANTIC_ID["coffee_table"]
+    with_c = [r for r in rooms if c in r]
+    assert with_c and aff[t, c] == pytest.approx(sum(t in r for r in with_c) / len(with_c))
+    present = sorted(set().union(*rooms))
+    assert np.allclose(aff[present, present], 1.0) and aff.min() >= 0 and aff.max() <= 1
+
+    # A frame showing a c 2 m straight ahead maps its affinity there; a few pixels do not.
+    monkeypatch.setattr(modular, "LURE", 20.0)
+    weights = np.zeros(len(aff))
+    weights[c] = 0.8
+    right, _ = modular._rays(32, 32)
+    depth = np.full((32, 32), 2.0)
+    cats = np.full((32, 32), SEMANTIC_ID["wall"])
+    few = cats.copy()
+    cats[12:20, 14:18], few[15:17, 15:17] = c, c
+    m = _Map(origin=(0.0, 0.0), heading=0)
+    ModularAgent._lure(m, weights, depth, few, right, 0.0, 0.0, 0)
+    assert m.lure is None or m.lure.max() == 0
+    ModularAgent._lure(m, weights, depth, cats, right, 0.0, 0.0, 0)
+    assert m.lure is not None and m.lure.max() == pytest.approx(0.8)
+    i, j = np.nonzero(m.lure)
+    x, _ = m.centre(i, j)
+    assert np.all(np.abs(x - 2.0) < 0.3)
+
+    # The corridor of the heading-prior test, the prior off: the nearer west end wins, unless
+    # an object of the target's rooms was seen near the east end.
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    m = _Map(origin=(0.0, 0.0), heading=0)
+    i0, j0 = m.cell(0.05, 0.05)
+    js = np.arange(j0 - 14, j0 + 16)
+    for di in range(-3, 4):
+        m.add(m.free, np.full(len(js), i0 + di), js)
+    for di in (-4, 4):
+        m.add(m.occupied, np.full(len(js), i0 + di), js, 3.0)
+    agent = ModularAgent(TruePerception(), affinity=aff)
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[t])
+
+    def first_action() -> int:
+        agent.maps[0] = m
+        m.goal = None
+        agent.pose[0] = (0.05, 0.05, N_HEADINGS // 4)
+        return agent._decide(0)
+
+    assert first_action() == TURN_LEFT
+    m.lure = np.zeros_like(m.free)
+    m.lure[i0, j0 + 14] = 0.8
+    assert first_action() == TURN_RIGHT
+    monkeypatch.setattr(modular, "LURE", 0.0)
+    assert first_action() == TURN_LEFT

@@ -49,6 +49,7 @@ from eqa.rollout.modular import (
     ModularAgent,
     TruePerception,
     category_ids,
+    room_affinity,
 )
 from eqa.sim.agent import N_HEADINGS, Collider, Pose, step_pose
 from eqa.sim.render import Renderer
@@ -221,6 +222,7 @@ class RolloutWorker:
         self.renderer = Renderer(self.size)
         self.cnn_ckpt = cnn_ckpt
         self._perceptions: dict[str, Any] = {}
+        self._affinity: np.ndarray | None = None
         kinds = kinds or {}
         self.models = {
             row: load_navigator(p, self.dataset, kinds.get(row))[0] for row, p in navigators.items()
@@ -250,6 +252,14 @@ class RolloutWorker:
                 path = Path(self.cnn_ckpt).with_name(PERCEPTION_CKPT)
                 self._perceptions[row] = CnnPerception(load_perception(path))
         return self._perceptions[row]
+
+    def affinity(self) -> np.ndarray:
+        """:func:`~eqa.rollout.modular.room_affinity` of the train houses, made on first use."""
+        if self._affinity is None:
+            train = self.dataset["splits"]["train"]
+            houses = (load_house(house_path(self.data_dir, self.dataset, h)) for h in train)
+            self._affinity = room_affinity(houses)
+        return self._affinity
 
     def run_bundle(self, bundle: dict) -> list[tuple[list[Episode], dict]]:
         """Several house jobs sharing ``bundle["weights"]`` (sent once per worker, not per job)."""
@@ -303,7 +313,7 @@ class RolloutWorker:
         for row in job.rows:
             members = [e for e in runs if e.row == row]
             ag = (
-                ModularAgent(self.perception(row))
+                ModularAgent(self.perception(row), affinity=self.affinity())
                 if row in MODULAR_ROWS
                 else row_agent(row, self.models, job.seed, job.sample)
             )

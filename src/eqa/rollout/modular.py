@@ -18,8 +18,10 @@ learned. Every step the agent
 3. **plans**: once enough target pixels are mapped, the goal is every cell within
    :data:`STOP_RADIUS` of them; before that, the frontier between mapped free space and the
    unknown, scored by its path length plus the turns to face it plus the turns between its
-   bearing from the spawn and the spawn's heading (all in actions: the agent prefers to keep
-   going the way it faces, and the way it faced at the spawn, which is the expert's heading);
+   bearing from the spawn and the spawn's heading, less a lure where it has mapped objects that
+   usually share a room with the question's (all in actions: the agent prefers to keep going
+   the way it faces, the way it faced at the spawn, which is the expert's heading, and toward
+   the object's likely room; the room affinities are counted in the train houses);
    a Dijkstra field over the map (unknown cells cost more) gives the direction to go;
 4. **acts**: turns toward that direction, else steps forward; at the goal it turns to face the
    object's mapped centre and stops (also when it keeps bumping within 1.5 m of it: the object
@@ -31,6 +33,7 @@ The category comes from the question's program (the noun the question names).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,13 +42,15 @@ from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from eqa.house.catalog import SEMANTIC_ID, SEMANTIC_NAMES
+from eqa.house.catalog import SEMANTIC_ID, SEMANTIC_NAMES, STRUCTURE
+from eqa.house.model import House
 from eqa.models.cnn import OUTPUT_STRIDE
 from eqa.params import AGENT
 from eqa.rollout.agents import Agent
 from eqa.sim.agent import FORWARD, N_HEADINGS, STOP, TURN_LEFT, TURN_RIGHT
 
 FLOOR = SEMANTIC_ID["floor"]
+FIRST_OBJECT = len(STRUCTURE) + 1  # semantic ids from here on are object categories
 MODULAR_ROWS = ("Modular-CNN", "Modular-True")  # own camera (CNN perception); true perception
 PERCEPTION_CKPT = "perception.pt"  # Modular-CNN's network, beside the run's cnn.pt
 CELL = 0.1  # map cell (m)
@@ -72,6 +77,15 @@ ACTIONS_PER_RAD = N_HEADINGS / (2 * math.pi)
 # 1.78 / 4.77 m without, 0.24 / 1.14 / 3.36 m with 1.0; an information-gain bonus did worse,
 # README "What we tried" item 5).
 HEADING_PRIOR = 1.0
+# Where the object is likely to be: a frontier within LURE_RADIUS (m) of a mapped object of a
+# category that shares a room with the question's in a share p of the train houses' rooms
+# (:func:`room_affinity`) costs LURE * p actions less; a category counts in a frame from
+# LURE_PIXELS pixels on (0: no lure). Val, Modular-True, houses 3-7 / 8-12 / 13-17, T-30
+# accuracy 56.4 / 66.0 / 61.4 -> 60.0 / 64.2 / 68.4%, d_T 1.54 / 0.73 / 0.86 -> 1.26 / 0.56 /
+# 0.80 m; 20 did worse from T-50 (README "What we tried" item 5).
+LURE = 10.0
+LURE_RADIUS = 2.0
+LURE_PIXELS = 12
 
 
 def question_category(program: list[dict]) -> str | None:
@@ -90,11 +104,11 @@ class TruePerception:
     min_pixels = TARGET_PIXELS
 
     def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, ...]:
-        """(N, h, w) depth (m), target and floor masks of rendered frames."""
+        """(N, h, w) depth (m), target and floor masks and semantic ids of rendered frames."""
         s = OUTPUT_STRIDE
         depth = np.stack([f.depth[s // 2 :: s, s // 2 :: s] for f in frames])
         cat = np.stack([f.category[s // 2 :: s, s // 2 :: s] for f in frames])
-        return depth, cat == np.asarray(categories)[:, None, None], cat == FLOOR
+        return depth, cat == np.asarray(categories)[:, None, None], cat == FLOOR, cat
 
 
 class CnnPerception:
@@ -116,7 +130,7 @@ class CnnPerception:
 
     @torch.inference_mode()
     def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, ...]:
-        """(N, h, w) predicted depth (m), target and floor masks from the frames' RGB."""
+        """(N, h, w) predicted depth (m), target and floor masks and semantic ids (argmax)."""
         rgb = torch.from_numpy(np.stack([f.rgb for f in frames])).permute(0, 3, 1, 2)
         out = self.model(rgb.float().div_(255.0))
         cats = torch.as_tensor(categories)
@@ -131,7 +145,7 @@ class CnnPerception:
         norm = seg.permute(0, 2, 3, 1)[b, i, j].logsumexp(1)
         mask[b, i, j] = logit[b, i, j] - norm >= math.log(self.confidence)
         floor = seg[:, FLOOR] >= top
-        return out["depth"].numpy(), mask.numpy(), floor.numpy()
+        return out["depth"].numpy(), mask.numpy(), floor.numpy(), seg.argmax(1).numpy()
 
 
 @dataclass
@@ -145,6 +159,7 @@ class _Map:
     )
     target: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), np.float32))
     bumps: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), bool))
+    lure: np.ndarray | None = None  # per cell, the largest room affinity mapped there
     heading: int = 0  # at the spawn
     goal: tuple[int, int] | None = None  # the frontier cell being explored toward
     stuck: int = 0  # bumps since the target was mapped
@@ -206,10 +221,15 @@ class ModularAgent(Agent):
     needs_features = False
     needs_views = True
 
-    def __init__(self, perception, seed: int = 0, sample: bool = False):
-        """``perception``: a :class:`CnnPerception` or a :class:`TruePerception`."""
+    def __init__(self, perception, seed: int = 0, sample: bool = False, affinity=None):
+        """A navigator seeing through ``perception``.
+
+        ``perception``: a :class:`CnnPerception` or a :class:`TruePerception`; ``affinity``:
+        :func:`room_affinity` of the train houses (for :data:`LURE`).
+        """
         super().__init__(seed=seed, sample=sample)
         self.perception = perception
+        self.affinity = affinity
 
     def start(self, tokens, first_prev=None, categories=None):
         """``categories``: per episode, the semantic id of the object the question names."""
@@ -220,7 +240,7 @@ class ModularAgent(Agent):
 
     def observe(self, idx, frames: list, poses: list) -> None:
         """Map the frames episodes ``idx`` see from ``poses`` ([x, y, heading])."""
-        depth, mask, floor = self.perception(frames, [self.categories[i] for i in idx])
+        depth, mask, floor, cats = self.perception(frames, [self.categories[i] for i in idx])
         h, w = depth.shape[1:]
         right, up = _rays(h, w)
         for k, i in enumerate(idx):
@@ -228,7 +248,10 @@ class ModularAgent(Agent):
             if i not in self.maps:
                 self.maps[i] = _Map(origin=(float(x), float(y)), heading=int(hd))
             self.pose[i] = (float(x), float(y), int(hd))
-            self._integrate(self.maps[i], depth[k], mask[k], floor[k], right, up, x, y, hd)
+            m = self.maps[i]
+            self._integrate(m, depth[k], mask[k], floor[k], right, up, x, y, hd)
+            if LURE and self.affinity is not None and self.categories[i] >= 0:
+                self._lure(m, self.affinity[self.categories[i]], depth[k], cats[k], right, x, y, hd)
 
     def bumped(self, i: int) -> None:
         """Episode ``i``'s last forward move collided: the cell ahead is an obstacle."""
@@ -279,6 +302,25 @@ class ModularAgent(Agent):
         m.add(m.target, i, j)
         ai, aj = m.cell(np.array([x]), np.array([y]))
         m.add(m.free, ai, aj, 5.0)
+
+    @staticmethod
+    def _lure(m: _Map, affinity, depth, cats, right, x, y, hd) -> None:
+        """Map where this frame shows categories that share rooms with the target."""
+        counts = np.bincount(cats.ravel(), minlength=len(affinity))
+        weight = np.where(counts >= LURE_PIXELS, affinity, 0.0)
+        weight[:FIRST_OBJECT] = 0.0
+        w = weight[cats]
+        show = (w > 0) & np.isfinite(depth) & (depth < MAX_RANGE)
+        if not show.any():
+            return
+        yaw = hd * 2 * math.pi / N_HEADINGS
+        c, s = math.cos(yaw), math.sin(yaw)
+        z, r = depth[show].astype(np.float64), right[show]
+        i, j = m.cell(x + z * (c + r * s), y + z * (s - r * c))
+        ok = (i >= 0) & (i < MAP_CELLS) & (j >= 0) & (j < MAP_CELLS)
+        if m.lure is None:
+            m.lure = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
+        np.maximum.at(m.lure, (i[ok], j[ok]), w[show][ok].astype(np.float32))
 
     def _act(self, idx, feats, forced):
         if forced is not None:
@@ -346,6 +388,10 @@ class ModularAgent(Agent):
         if HEADING_PRIOR:
             off = _off_heading(np.arctan2(cy - m.origin[1], cx - m.origin[0]), m.heading)
             cost += HEADING_PRIOR * np.abs(off) * ACTIONS_PER_RAD
+        if LURE and m.lure is not None:
+            size = 2 * int(round(LURE_RADIUS / CELL)) + 1
+            near = ndimage.maximum_filter(m.lure[local.win], size=size, mode="constant")
+            cost -= LURE * near[fi, fj]
         cost[~ok] = np.inf
         k = int(np.argmin(cost))
         m.goal = (int(fi[k]) + r0, int(fj[k]) + c0)
@@ -445,6 +491,20 @@ class _Local:
         return TURN_LEFT if diff > 0 else TURN_RIGHT
 
 
+def room_affinity(houses: Iterable[House]) -> np.ndarray:
+    """(K, K) over semantic ids: [t, c] = the share of rooms holding a ``c`` that hold a ``t``."""
+    k = len(SEMANTIC_NAMES)
+    both, holding = np.zeros((k, k)), np.zeros(k)
+    for house in houses:
+        held = {r.id: np.zeros(k, bool) for r in house.rooms}
+        for o in house.objects:
+            held[o.room][SEMANTIC_ID[o.category]] = True
+        for h in held.values():
+            holding += h
+            both += np.outer(h, h)
+    return both / np.maximum(holding, 1.0)[None, :]
+
+
 def category_ids(programs: list[list[dict]]) -> list[int]:
     """Semantic ids of the categories the questions name (-1 where none)."""
     out = []
@@ -462,4 +522,5 @@ __all__ = [
     "TruePerception",
     "category_ids",
     "question_category",
+    "room_affinity",
 ]
