@@ -70,19 +70,30 @@ def perception(
     preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
     seed: int = typer.Option(0, "--seed", min=0),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
+    object_views: float | None = typer.Option(
+        None,
+        "--object-views",
+        min=0.0,
+        max=1.0,
+        help="Share of the train frames that look at an object up close (override the preset).",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """The modular navigator's perception (segmentation and depth from RGB); RUN/perception.pt."""
-    _train_frames("perception", data, run, preset, seed, epochs, as_json)
+    _train_frames("perception", data, run, preset, seed, epochs, as_json, object_views)
 
 
-def _train_frames(kind: str, data, run, preset, seed, epochs, as_json) -> None:
+def _train_frames(
+    kind: str, data, run, preset, seed, epochs, as_json, object_views: float | None = None
+) -> None:
     """`train cnn` and `train perception`: one trainer, the same frames and metrics."""
     from eqa.train.cnn import CNNConfig, train_cnn
     from eqa.train.common import make_config
 
     _train(
-        lambda: make_config(CNNConfig, preset, kind, seed=seed, epochs=epochs),
+        lambda: make_config(
+            CNNConfig, preset, kind, seed=seed, epochs=epochs, object_views=object_views
+        ),
         lambda cfg: train_cnn(cfg, data, run, progress=progress_bar, kind=kind),
         as_json,
         lambda m: (
