@@ -5,10 +5,13 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
     .venv/bin/python bench/modular_val.py --row Modular-True --houses 3:8 \
         --set '{}' --set '{"FRONTIER_MIN": 1.5}'
     .venv/bin/python bench/modular_val.py --row Modular-CNN --houses 3:8 --confidence 0.5 0.7
+    .venv/bin/python bench/modular_val.py --row Modular-CNN --houses 8:13 --seg B/perception.pt
 
 Each ``--set`` patches constants of eqa.rollout.modular for one run; each ``--confidence`` is a
-run of Modular-CNN at that target probability. Prints accuracy, d_T, %stop and %vis per spawn
-for the houses ``A:B`` of the sorted val split, answered by the shipped VQA. One process, one
+run of Modular-CNN at that target probability; ``--seg`` makes Modular-CNN take its
+segmentation from another perception network and its depth from ``--ckpt``'s. Prints accuracy,
+d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted val split, answered by the
+shipped VQA. One process, one
 core: about 90 s per run of 5 houses for Modular-True, 4-7 minutes for Modular-CNN.
 """
 
@@ -20,9 +23,32 @@ import time
 from pathlib import Path
 
 from eqa.evaluate.nav import aggregate
-from eqa.models.checkpoint import SHIPPED
+from eqa.models.checkpoint import SHIPPED, load_perception
 from eqa.rollout import modular
 from eqa.rollout.episodes import HouseJob, RolloutWorker
+
+
+class _Hybrid:
+    """Depth (and floor) from one perception network, the target mask and labels from another."""
+
+    name, needs_semantic, min_pixels = "hybrid", False, modular.TARGET_PIXELS
+
+    def __init__(self, depth_from: modular.CnnPerception, seg_ckpt: str):
+        self.depth_from = depth_from
+        self.seg_from = modular.CnnPerception(load_perception(seg_ckpt))
+
+    @property
+    def confidence(self) -> float:
+        return self.seg_from.confidence
+
+    @confidence.setter
+    def confidence(self, value: float) -> None:
+        self.seg_from.confidence = value
+
+    def __call__(self, frames: list, categories: list[int]):
+        depth, _, floor, _ = self.depth_from(frames, categories)
+        _, mask, _, cats = self.seg_from(frames, categories)
+        return depth, mask, floor, cats
 
 
 def main() -> None:
@@ -33,6 +59,7 @@ def main() -> None:
     ap.add_argument("--houses", default="3:8", help="A:B, a slice of the sorted val houses")
     ap.add_argument("--set", action="append", default=[], help="JSON of constants to patch")
     ap.add_argument("--confidence", type=float, nargs="*", default=[])
+    ap.add_argument("--seg", help="a perception.pt whose segmentation Modular-CNN uses")
     args = ap.parse_args()
     ckpt = Path(args.ckpt)
     w = RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
@@ -50,6 +77,8 @@ def main() -> None:
             for k, val in v.items():
                 setattr(modular, k, val)
         w._perceptions.pop(args.row, None)
+        if args.seg and args.row == "Modular-CNN":
+            w._perceptions[args.row] = _Hybrid(w.perception(args.row), args.seg)
         if kind == "confidence":
             w.perception(args.row).confidence = v
         elif "CNN_CONFIDENCE" in v:  # the perception object took the default when made
