@@ -154,12 +154,9 @@ def test_perception_training_keeps_its_best_val_epoch_and_anneals_the_rate(
     assert last["optimizer"]["param_groups"][0]["lr"] < cfg.lr / 2  # annealed (4 steps here)
 
 
-def test_exploration_prefers_the_way_the_agent_faced_at_its_spawn(monkeypatch):
-    from eqa.rollout import modular
-    from eqa.sim.agent import TURN_LEFT, TURN_RIGHT
-
-    # An east-west corridor around the spawn, open at both ends; the agent spawned facing east
-    # (heading 0) and now faces north. The west end is one cell nearer.
+def _corridor() -> tuple[_Map, int, int]:
+    """A map of an east-west corridor around the spawn, open at both ends, whose west end is
+    one cell nearer; and the spawn's cell."""
     m = _Map(origin=(0.0, 0.0), heading=0)
     i0, j0 = m.cell(0.05, 0.05)
     js = np.arange(j0 - 14, j0 + 16)
@@ -167,6 +164,15 @@ def test_exploration_prefers_the_way_the_agent_faced_at_its_spawn(monkeypatch):
         m.add(m.free, np.full(len(js), i0 + di), js)
     for di in (-4, 4):
         m.add(m.occupied, np.full(len(js), i0 + di), js, 3.0)
+    return m, int(i0), int(j0)
+
+
+def test_exploration_prefers_the_way_the_agent_faced_at_its_spawn(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import TURN_LEFT, TURN_RIGHT
+
+    # The agent spawned facing east (heading 0) and now faces north.
+    m, _, _ = _corridor()
     agent = ModularAgent(TruePerception())
     agent.start(np.zeros((1, 4), dtype=np.int64), categories=[-1])
 
@@ -219,13 +225,7 @@ def test_the_lure_maps_objects_that_share_a_room_and_draws_exploration_to_them(t
     # The corridor of the heading-prior test, the prior off: the nearer west end wins, unless
     # an object of the target's rooms was seen near the east end.
     monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
-    m = _Map(origin=(0.0, 0.0), heading=0)
-    i0, j0 = m.cell(0.05, 0.05)
-    js = np.arange(j0 - 14, j0 + 16)
-    for di in range(-3, 4):
-        m.add(m.free, np.full(len(js), i0 + di), js)
-    for di in (-4, 4):
-        m.add(m.occupied, np.full(len(js), i0 + di), js, 3.0)
+    m, i0, j0 = _corridor()
     agent = ModularAgent(TruePerception(), affinity=aff)
     agent.start(np.zeros((1, 4), dtype=np.int64), categories=[t])
 
