@@ -119,11 +119,12 @@ def test_cnn_perception_marks_the_target_only_where_the_network_is_confident():
             return {"seg": logits, "depth": torch.full((len(rgb), 2, 2), 2.0)}
 
     frame = Frame(np.zeros((4, 4, 3), np.uint8), None, None, None, None)
-    depth, target, floor = CnnPerception(Fixed())([frame], [sofa])
+    depth, target, floor, labels = CnnPerception(Fixed())([frame], [sofa])
     assert target[0].tolist() == [[True, False], [False, False]]
     assert floor[0].tolist() == [[False, False], [True, True]]
+    assert labels[0].tolist() == [[sofa, sofa], [FLOOR, FLOOR]]  # the argmax, for the lure
     assert np.all(depth == 2.0)
-    _, none, _ = CnnPerception(Fixed())([frame], [-1])  # a question naming no object
+    _, none, _, _ = CnnPerception(Fixed())([frame], [-1])  # a question naming no object
     assert not none.any()
 
 
