@@ -178,9 +178,21 @@ class _Map:
             self.origin[1] + (i - MAP_CELLS // 2 + 0.5) * CELL,
         )
 
+    def landing(self, x, y, c, s, z, r):
+        """Map indices of pixels ``z`` m ahead and ``r`` right per metre of depth.
+
+        The camera stands at (x, y) facing (cos, sin) = (c, s); its right vector is (s, -c).
+        """
+        return self.cell(x + z * (c + r * s), y + z * (s - r * c))
+
+    @staticmethod
+    def inside(i, j):
+        """Which of the indices (i, j) lie on the map."""
+        return (i >= 0) & (i < MAP_CELLS) & (j >= 0) & (j < MAP_CELLS)
+
     def add(self, grid: np.ndarray, i, j, w=1.0) -> None:
         """Add ``w`` to ``grid`` once per (i, j) given (repeats add up)."""
-        ok = (i >= 0) & (i < MAP_CELLS) & (j >= 0) & (j < MAP_CELLS)
+        ok = self.inside(i, j)
         i, j = i[ok], j[ok]
         if not len(i):
             return
@@ -296,10 +308,7 @@ class ModularAgent(Agent):
         i, j = m.cell(x + hit[wall] * dxs[wall], y + hit[wall] * dys[wall])
         m.add(m.occupied, i, j, 3.0)
         tgt = mask & near
-        # ground positions: camera + z * forward + z * right_offset * right_vector (sin, -cos)
-        zt, rt = z[tgt], right[tgt]
-        i, j = m.cell(x + zt * (c + rt * s), y + zt * (s - rt * c))
-        m.add(m.target, i, j)
+        m.add(m.target, *m.landing(x, y, c, s, z[tgt], right[tgt]))
         ai, aj = m.cell(np.array([x]), np.array([y]))
         m.add(m.free, ai, aj, 5.0)
 
@@ -315,9 +324,8 @@ class ModularAgent(Agent):
             return
         yaw = hd * 2 * math.pi / N_HEADINGS
         c, s = math.cos(yaw), math.sin(yaw)
-        z, r = depth[show].astype(np.float64), right[show]
-        i, j = m.cell(x + z * (c + r * s), y + z * (s - r * c))
-        ok = (i >= 0) & (i < MAP_CELLS) & (j >= 0) & (j < MAP_CELLS)
+        i, j = m.landing(x, y, c, s, depth[show].astype(np.float64), right[show])
+        ok = m.inside(i, j)
         if m.lure is None:
             m.lure = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
         np.maximum.at(m.lure, (i[ok], j[ok]), w[show][ok].astype(np.float32))
