@@ -6,13 +6,18 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
         --set '{}' --set '{"FRONTIER_MIN": 1.5}'
     .venv/bin/python bench/modular_val.py --row Modular-CNN --houses 3:8 --confidence 0.5 0.7
     .venv/bin/python bench/modular_val.py --row Modular-CNN --houses 8:13 --seg B/perception.pt
+    .venv/bin/python bench/modular_val.py --row Modular-CNN --houses 3:8 --thresholds thr.json
 
 Each ``--set`` patches constants of eqa.rollout.modular for one run; each ``--confidence`` is a
-run of Modular-CNN at that target probability; ``--seg`` makes Modular-CNN take its
-segmentation from another perception network and its depth from ``--ckpt``'s. Prints accuracy,
+run of Modular-CNN at that target probability (for the categories without a threshold of
+their own); ``--seg`` makes Modular-CNN take its
+segmentation from another perception network and its depth from ``--ckpt``'s;
+``--thresholds`` gives Modular-CNN per-category target thresholds (a JSON file of category
+names, from ``bench/perception_detect.py --calibrate``). Prints accuracy,
 d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted val split, answered by the
 shipped VQA. One process, one
-core: about 90 s per run of 5 houses for Modular-True, 4-7 minutes for Modular-CNN.
+core (two runs side by side do not slow each other): about 90 s per run of 5 houses for
+Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 17 minutes).
 """
 
 from __future__ import annotations
@@ -22,7 +27,10 @@ import json
 import time
 from pathlib import Path
 
+import torch
+
 from eqa.evaluate.nav import aggregate
+from eqa.house.catalog import SEMANTIC_ID
 from eqa.models.checkpoint import SHIPPED, load_perception
 from eqa.rollout import modular
 from eqa.rollout.episodes import HouseJob, RolloutWorker
@@ -46,9 +54,9 @@ class _Hybrid:
         self.seg_from.confidence = value
 
     def __call__(self, frames: list, categories: list[int]):
-        depth, _, floor, _ = self.depth_from(frames, categories)
-        _, mask, _, cats = self.seg_from(frames, categories)
-        return depth, mask, floor, cats
+        depth, _, floor, _, _ = self.depth_from(frames, categories)
+        _, mask, _, cats, weak = self.seg_from(frames, categories)
+        return depth, mask, floor, cats, weak
 
 
 def main() -> None:
@@ -60,7 +68,13 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], help="JSON of constants to patch")
     ap.add_argument("--confidence", type=float, nargs="*", default=[])
     ap.add_argument("--seg", help="a perception.pt whose segmentation Modular-CNN uses")
+    ap.add_argument(
+        "--thresholds",
+        help="JSON {category: probability}: Modular-CNN's per-category target thresholds"
+        " (bench/perception_detect.py --calibrate)",
+    )
     args = ap.parse_args()
+    torch.set_num_threads(1)  # one core each: two runs side by side do not fight over both
     ckpt = Path(args.ckpt)
     w = RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
     ds = w.dataset
@@ -79,6 +93,9 @@ def main() -> None:
         w._perceptions.pop(args.row, None)
         if args.seg and args.row == "Modular-CNN":
             w._perceptions[args.row] = _Hybrid(w.perception(args.row), args.seg)
+        if args.thresholds and args.row == "Modular-CNN":
+            named = json.loads(Path(args.thresholds).read_text())
+            w.perception(args.row).thresholds = {SEMANTIC_ID[k]: t for k, t in named.items()}
         if kind == "confidence":
             w.perception(args.row).confidence = v
         elif "CNN_CONFIDENCE" in v:  # the perception object took the default when made

@@ -7,11 +7,15 @@ Usage (from the repository root, after `make demo` or `make test` made .venv, an
     .venv/bin/python bench/perception_detect.py A.pt B.pt --confidence 0.5 --per-category
 
 A frame *shows* a category when it covers at least 1% of the frame in the semantic render; the
-network *detects* it when at least ``--pixels`` pixels (the modular navigator's TARGET_PIXELS)
-get the category with a probability of at least ``--confidence``. Printed per network: over the
-categories the dataset's questions name, frame-level precision and recall, the macro recall
-(each question category counts once), the number of question categories found in at least
-half the frames that show them, and, with ``--per-category``, each category's recall.
+network *detects* it when at least the modular navigator's TARGET_PIXELS pixels get the
+category with a probability of at least ``--confidence`` (or the category's own threshold from
+``--thresholds FILE``). Printed per network: over the categories the dataset's questions name,
+frame-level precision and recall, the macro recall (each question category counts once), the
+number of question categories found in at least half the frames that show them, and, with
+``--per-category``, each category's threshold and recall. ``--calibrate OUT.json [--beta B]``
+writes the per-category thresholds with the best F-beta on these frames (for
+``bench/modular_val.py --thresholds``; measured on val navigation, README item 5), and
+reports the detector with them (an optimistic number: fit on the frames it is measured on).
 """
 
 from __future__ import annotations
@@ -22,23 +26,28 @@ import glob
 import json
 
 import numpy as np
-import torch
 
+from eqa.fileio import atomic_write_text
 from eqa.house.catalog import SEMANTIC_ID, SEMANTIC_NAMES
-from eqa.models.checkpoint import load_checkpoint
+from eqa.models.checkpoint import load_perception
 from eqa.models.cnn import OUTPUT_STRIDE
-from eqa.models.perception import PerceptionNet
-from eqa.rollout.modular import TARGET_PIXELS, question_category
-
-SHOWN = 0.01  # share of the frame that counts as the category being in view
+from eqa.rollout.modular import (
+    CNN_CONFIDENCE,
+    calibrate_thresholds,
+    detection_scores,
+    question_category,
+    shown,
+)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoints", nargs="+")
     ap.add_argument("--data", default="data/eqa-v1")
-    ap.add_argument("--confidence", type=float, default=0.5)
-    ap.add_argument("--pixels", type=int, default=TARGET_PIXELS)
+    ap.add_argument("--confidence", type=float, default=CNN_CONFIDENCE)
+    ap.add_argument("--thresholds", help="JSON {category: probability} of per-category ones")
+    ap.add_argument("--calibrate", help="write the best F-beta thresholds here (JSON)")
+    ap.add_argument("--beta", type=float, default=1.0)
     ap.add_argument("--per-category", action="store_true")
     args = ap.parse_args()
     found = sorted(glob.glob(f"{args.data}/cache/frames_val_*"))
@@ -52,31 +61,33 @@ def main() -> None:
         question_category(q["program"]) for qs in ds["questions"].values() for q in qs
     )
     cats = [SEMANTIC_ID[c] for c in asked if c in SEMANTIC_ID]
-    shown = np.stack([(seg == c).mean((1, 2)) >= SHOWN for c in cats], 1)  # (N, C)
+    full = shown(np.asarray(seg), len(SEMANTIC_NAMES))  # (N, K)
+    truth = full[:, cats]
     print(f"{found[0]}: {len(rgb)} frames, {len(cats)} question categories")
+    named = json.loads(open(args.thresholds).read()) if args.thresholds else {}
     for path in args.checkpoints:
-        net = PerceptionNet(len(SEMANTIC_NAMES))
-        net.load_state_dict(load_checkpoint(path)["model"])
-        net.eval()
-        hits = []
-        with torch.inference_mode():
-            for i in range(0, len(rgb), 100):
-                x = torch.from_numpy(np.array(rgb[i : i + 100])).permute(0, 3, 1, 2)
-                prob = net(x.float() / 255)["seg"].softmax(1)[:, cats]
-                hits.append(((prob >= args.confidence).sum((2, 3)) >= args.pixels).numpy())
-        det = np.concatenate(hits)
-        tp, fp, fn = (det & shown).sum(), (det & ~shown).sum(), (~det & shown).sum()
-        recall = (det & shown).sum(0) / np.maximum(shown.sum(0), 1)
-        seen = shown.sum(0) > 0
+        net = load_perception(path)
+        scores = detection_scores(net, rgb)
+        thresholds = {SEMANTIC_ID[k]: t for k, t in named.items()}
+        if args.calibrate:
+            thresholds = calibrate_thresholds(scores, full, args.beta)
+            out = {SEMANTIC_NAMES[c]: t for c, t in thresholds.items()}
+            atomic_write_text(args.calibrate, json.dumps(out, indent=1) + "\n")
+            print(f"wrote {args.calibrate}: {len(out)} categories, F-beta {args.beta}")
+        thr = np.array([thresholds.get(c, args.confidence) for c in cats])
+        det = scores[:, cats] >= thr
+        tp, fp, fn = (det & truth).sum(), (det & ~truth).sum(), (~det & truth).sum()
+        recall = (det & truth).sum(0) / np.maximum(truth.sum(0), 1)
+        seen = truth.sum(0) > 0
         print(
             f"{path}: precision {tp / max(tp + fp, 1):.2f} recall {tp / max(tp + fn, 1):.2f}"
             f"  macro recall {recall[seen].mean():.2f}"
             f"  categories found in >= half their frames {(recall[seen] >= 0.5).sum()} of"
-            f" {seen.sum()}"
+            f" {seen.sum()}  ({len(thresholds)} categories with their own threshold)"
         )
         if args.per_category:
-            for c, r, n in zip(cats, recall, shown.sum(0), strict=True):
-                print(f"    {SEMANTIC_NAMES[c]:16s} frames {n:4d} recall {r:.2f}")
+            for c, t, r, n in zip(cats, thr, recall, truth.sum(0), strict=True):
+                print(f"    {SEMANTIC_NAMES[c]:16s} frames {n:4d} threshold {t:.2f} recall {r:.2f}")
 
 
 if __name__ == "__main__":

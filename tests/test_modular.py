@@ -114,18 +114,54 @@ def test_cnn_perception_marks_the_target_only_where_the_network_is_confident():
         def forward(self, rgb):
             logits = torch.zeros(len(rgb), k, 2, 2)
             logits[:, sofa, 0, 0] = 10.0  # sure: a sofa
-            logits[:, sofa, 0, 1] = 1.0  # the argmax, but with a probability far below 0.5
+            logits[:, sofa, 0, 1] = 3.4  # the argmax, but with a probability of about 0.3
             logits[:, FLOOR, 1, :] = 10.0  # floor
             return {"seg": logits, "depth": torch.full((len(rgb), 2, 2), 2.0)}
 
     frame = Frame(np.zeros((4, 4, 3), np.uint8), None, None, None, None)
-    depth, target, floor, labels = CnnPerception(Fixed())([frame], [sofa])
+    depth, target, floor, labels, weak = CnnPerception(Fixed())([frame], [sofa])
     assert target[0].tolist() == [[True, False], [False, False]]
     assert floor[0].tolist() == [[False, False], [True, True]]
     assert labels[0].tolist() == [[sofa, sofa], [FLOOR, FLOOR]]  # the argmax, for the lure
     assert np.all(depth == 2.0)
-    _, none, _, _ = CnnPerception(Fixed())([frame], [-1])  # a question naming no object
-    assert not none.any()
+    assert weak[0].tolist() == [[True, True], [False, False]]  # the fallback's best guess
+    _, none, _, _, weak_none = CnnPerception(Fixed())([frame], [-1])  # a question naming no object
+    assert not none.any() and not weak_none.any()
+    # A category with a calibrated threshold below its pixels' probability gets them; the
+    # others keep the default.
+    _, low, _, _, _ = CnnPerception(Fixed(), thresholds={sofa: 0.25})([frame], [sofa])
+    assert low[0].tolist() == [[True, True], [False, False]]
+    _, other, _, _, _ = CnnPerception(Fixed(), thresholds={sofa + 1: 0.25})([frame], [sofa])
+    assert other[0].tolist() == [[True, False], [False, False]]
+
+
+def test_calibrated_thresholds_find_the_categories_the_network_is_unsure_of():
+    from eqa.rollout.modular import CNN_CONFIDENCE, FIRST_OBJECT, calibrate_thresholds, shown
+
+    vase, sofa, bed, lamp = range(FIRST_OBJECT, FIRST_OBJECT + 4)
+    labels = np.zeros((40, 20, 20), np.int64)
+    labels[:10, 0, :] = vase  # 5% of the frame: shown
+    labels[10:20, :5, :] = sofa
+    labels[20:22, :5, :] = bed  # shown in too few frames to calibrate on
+    labels[30:, 0, :4] = sofa  # 1%: shown
+    labels[25:30, 0, :3] = vase  # 0.75%: not shown
+    labels[35:, 1, :] = lamp
+    truth = shown(labels, FIRST_OBJECT + 4)
+    assert truth[:10, vase].all() and truth[30:, sofa].all() and not truth[10:30, vase].any()
+    scores = np.full((40, FIRST_OBJECT + 4), 0.02)
+    scores[:10, vase] = 0.2  # ranks right, never reaches one half
+    scores[truth[:, sofa], sofa] = 0.9
+    scores[~truth[:, sofa], sofa] = 0.35
+    scores[20:22, bed] = 0.12
+    # 2 of the lamp's 5 frames at 0.45, 3 at 0.2, and 4 frames without it at 0.25: 0.4 finds
+    # 2 with no false alarm (F1 4/7, F0.5 0.77), 0.2 finds all 5 with 4 (F1 5/7, F0.5 0.61).
+    scores[35:37, lamp], scores[37:40, lamp], scores[:4, lamp] = 0.45, 0.2, 0.25
+    thr = calibrate_thresholds(scores, truth)
+    assert thr[vase] == 0.2  # every threshold up to 0.2 is perfect: the highest is kept
+    assert thr[sofa] == 0.5  # above what it gives the frames that do not show it
+    assert bed not in thr and not set(thr) & set(range(FIRST_OBJECT))
+    assert thr[lamp] == 0.2 and calibrate_thresholds(scores, truth, beta=0.5)[lamp] == 0.4
+    assert CNN_CONFIDENCE == 0.5
 
 
 def test_perception_training_keeps_its_best_val_epoch_and_anneals_the_rate(
@@ -242,3 +278,33 @@ def test_the_lure_maps_objects_that_share_a_room_and_draws_exploration_to_them(t
     assert first_action() == TURN_RIGHT
     monkeypatch.setattr(modular, "LURE", 0.0)
     assert first_action() == TURN_LEFT
+
+
+def test_an_episode_that_finds_nothing_in_time_ends_at_its_best_guess(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import STOP, TURN_LEFT, TURN_RIGHT
+
+    # The corridor, the prior off: exploring turns to the nearer west end; a weak target (the
+    # network unsure) lies 1-1.3 m east and is ignored until FALLBACK_AFTER frames are seen.
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    monkeypatch.setattr(modular, "FALLBACK_AFTER", 5)
+    m, i0, j0 = _corridor()
+    m.weak = np.zeros_like(m.free)
+    m.weak[i0 - 1 : i0 + 2, j0 + 10 : j0 + 14] = 2.0
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["vase"]])
+
+    def action(seen: int, pose=(0.05, 0.05, N_HEADINGS // 4)) -> int:
+        agent.maps[0], agent.pose[0] = m, pose
+        m.goal, m.seen = None, seen
+        return agent._decide(0)
+
+    assert action(3) == TURN_LEFT  # still exploring
+    assert action(6) == TURN_RIGHT  # late: off to the best guess
+    x, y = m.centre(i0, j0 + 9)
+    assert action(6, (float(x), float(y), 0)) == STOP  # there, facing it
+    m.target[i0, j0 - 12 : j0 - 8] = 5.0  # a sure target beats the guess
+    assert action(6) == TURN_LEFT
+    monkeypatch.setattr(modular, "FALLBACK_AFTER", 0)
+    m.target[:] = 0
+    assert action(6) == TURN_LEFT

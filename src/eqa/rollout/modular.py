@@ -33,7 +33,7 @@ The category comes from the question's program (the noun the question names).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -86,6 +86,13 @@ HEADING_PRIOR = 1.0
 LURE = 10.0
 LURE_RADIUS = 2.0
 LURE_PIXELS = 12
+# After FALLBACK_AFTER frames, an episode that has mapped no target goes for where the network
+# gave the target a probability of at least FALLBACK_CONFIDENCE (a weak target), so that it
+# ends looking at its best guess instead of wherever exploring left it (0: never). Val houses
+# 0-26, Modular-CNN: accuracy 49.8 / 47.5 / 33.1 -> 52.1 / 47.9 / 32.5%, d_T 0.99 / 2.37 / 4.37
+# -> 0.70 / 2.07 / 4.31 m, %stop 60 / 55 / 26 -> 72 / 69 / 44 (README "What we tried" item 5).
+FALLBACK_AFTER = 60
+FALLBACK_CONFIDENCE = 0.2
 
 
 def question_category(program: list[dict]) -> str | None:
@@ -104,48 +111,129 @@ class TruePerception:
     min_pixels = TARGET_PIXELS
 
     def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, ...]:
-        """(N, h, w) depth (m), target and floor masks and semantic ids of rendered frames."""
+        """(N, h, w) depth (m), target and floor masks, semantic ids and weak target mask.
+
+        Of rendered frames; the weak target is the target itself (the render is sure).
+        """
         s = OUTPUT_STRIDE
         depth = np.stack([f.depth[s // 2 :: s, s // 2 :: s] for f in frames])
         cat = np.stack([f.category[s // 2 :: s, s // 2 :: s] for f in frames])
-        return depth, cat == np.asarray(categories)[:, None, None], cat == FLOOR, cat
+        target = cat == np.asarray(categories)[:, None, None]
+        return depth, target, cat == FLOOR, cat, target
 
 
 class CnnPerception:
     """Depth and the target's mask predicted from the RGB frame by a trained network.
 
     A pixel is the target where the network gives the question's category a probability of at
-    least ``confidence``: the argmax alone fires on a rare category in most frames where it is
-    absent (a class-balanced segmentation trades precision for recall).
+    least its threshold: ``thresholds[category]`` where the checkpoint calibrated one on val
+    frames (``eqa train perception``), else ``confidence``. The argmax alone fires on a rare
+    category in most frames where it is absent (a class-balanced segmentation trades precision
+    for recall), and one threshold for all misses the small categories, whose probability
+    rarely reaches one half.
     """
 
     name = "cnn"
     needs_semantic = False
     min_pixels = TARGET_PIXELS
 
-    def __init__(self, model: torch.nn.Module, confidence: float = CNN_CONFIDENCE):
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        confidence: float = CNN_CONFIDENCE,
+        thresholds: Mapping[int, float] | None = None,
+    ):
         """A :class:`~eqa.models.perception.PerceptionNet` (``eqa train perception``)."""
         self.model = model.eval()
         self.confidence = confidence
+        self.thresholds = dict(thresholds or {})
 
     @torch.inference_mode()
     def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, ...]:
-        """(N, h, w) predicted depth (m), target and floor masks and semantic ids (argmax)."""
+        """(N, h, w) predicted depth (m), target and floor masks, semantic ids, weak target mask.
+
+        The semantic ids are the argmax; the weak target has a probability of at least
+        :data:`FALLBACK_CONFIDENCE`.
+        """
         rgb = torch.from_numpy(np.stack([f.rgb for f in frames])).permute(0, 3, 1, 2)
         out = self.model(rgb.float().div_(255.0))
         cats = torch.as_tensor(categories)
+        thr = torch.tensor([self.thresholds.get(c, self.confidence) for c in categories])
         seg = out["seg"]
         top = seg.amax(1)
         logit = seg[torch.arange(len(frames)), cats.clamp(min=0)]
-        # A probability of one half or more is the argmax's: only those pixels need the
-        # softmax's normaliser (the whole softmax cost as much as the network's forward pass).
-        mask = (logit >= top) if self.confidence >= 0.5 else torch.ones_like(top, dtype=torch.bool)
-        mask &= (cats >= 0)[:, None, None]
+        # p >= t needs logit >= top + log t (the normaliser is at least the top logit): only
+        # those pixels need the softmax's normaliser (the whole softmax cost as much as the
+        # network's forward pass).
+        low = torch.minimum(thr, torch.tensor(FALLBACK_CONFIDENCE)).log()
+        mask = (logit >= top + low[:, None, None]) & (cats >= 0)[:, None, None]
         b, i, j = mask.nonzero(as_tuple=True)
-        norm = seg.permute(0, 2, 3, 1)[b, i, j].logsumexp(1)
-        mask[b, i, j] = logit[b, i, j] - norm >= math.log(self.confidence)
+        logp = logit[b, i, j] - seg.permute(0, 2, 3, 1)[b, i, j].logsumexp(1)
+        weak = torch.zeros_like(mask)
+        weak[b, i, j] = logp >= math.log(FALLBACK_CONFIDENCE)
+        mask[b, i, j] = logp >= thr[b].log()
         floor = seg[:, FLOOR] >= top
-        return out["depth"].numpy(), mask.numpy(), floor.numpy(), seg.argmax(1).numpy()
+        depth, labels = out["depth"].numpy(), seg.argmax(1).numpy()
+        return depth, mask.numpy(), floor.numpy(), labels, weak.numpy()
+
+
+# Per-category target thresholds (:func:`calibrate_thresholds`, measured and not kept: README
+# "What we tried" item 5): the candidates, the frames a category must be shown in to get its
+# own, and the share of a frame that counts as showing a category.
+THRESHOLD_GRID = (0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
+CALIBRATION_FRAMES = 3
+SHOWN_SHARE = 0.01
+
+
+@torch.inference_mode()
+def detection_scores(model: torch.nn.Module, rgb: np.ndarray, batch: int = 100) -> np.ndarray:
+    """(N, K): per frame and semantic id, the :data:`TARGET_PIXELS`-th highest probability.
+
+    ``rgb`` is (N, S, S, 3) uint8. The target is detected at threshold t exactly when its score
+    is at least t.
+    """
+    model.eval()
+    out = []
+    for i in range(0, len(rgb), batch):
+        x = torch.from_numpy(np.array(rgb[i : i + batch])).permute(0, 3, 1, 2)
+        prob = model(x.float().div_(255.0))["seg"].softmax(1).flatten(2)
+        out.append(prob.topk(TARGET_PIXELS, dim=2).values[:, :, -1].numpy())
+    return np.concatenate(out)
+
+
+def shown(labels: np.ndarray, n_categories: int) -> np.ndarray:
+    """(N, K) bool: frame n's semantic labels (N, h, w) cover category k over SHOWN_SHARE."""
+    counts = np.stack([np.bincount(f.ravel(), minlength=n_categories) for f in labels])
+    return counts >= SHOWN_SHARE * labels[0].size
+
+
+def calibrate_thresholds(
+    scores: np.ndarray, truth: np.ndarray, beta: float = 1.0
+) -> dict[int, float]:
+    """Per object category, the target threshold with the best frame-level F-beta on ``truth``.
+
+    ``scores`` are :func:`detection_scores`, ``truth`` :func:`shown`. Only categories shown in
+    at least :data:`CALIBRATION_FRAMES` frames get one, from :data:`THRESHOLD_GRID`; a tie goes
+    to the higher threshold. One threshold for all (0.5) finds the small categories (a vase, a
+    kettle) in no val frame: their probability rarely reaches one half, yet ranks well. (On val
+    navigation the calibrated thresholds stopped more often, nearer, but did not answer better,
+    so :class:`CnnPerception` takes one threshold unless given these.)
+    """
+    out: dict[int, float] = {}
+    b2 = beta * beta
+    for k in range(FIRST_OBJECT, scores.shape[1]):
+        n = int(truth[:, k].sum())
+        if n < CALIBRATION_FRAMES:
+            continue
+        best = (-1.0, CNN_CONFIDENCE)
+        for t in THRESHOLD_GRID:
+            hit = scores[:, k] >= t
+            tp = int((hit & truth[:, k]).sum())
+            f = (1 + b2) * tp / (b2 * n + int(hit.sum()))  # b2 (tp + fn) + tp + fp
+            if f > best[0] or (f == best[0] and t > best[1]):
+                best = (f, t)
+        out[k] = best[1]
+    return out
 
 
 @dataclass
@@ -160,6 +248,8 @@ class _Map:
     target: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), np.float32))
     bumps: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), bool))
     lure: np.ndarray | None = None  # per cell, the largest room affinity mapped there
+    weak: np.ndarray | None = None  # weak target pixels mapped per cell (FALLBACK_AFTER)
+    seen: int = 0  # frames observed
     heading: int = 0  # at the spawn
     goal: tuple[int, int] | None = None  # the frontier cell being explored toward
     stuck: int = 0  # bumps since the target was mapped
@@ -252,7 +342,8 @@ class ModularAgent(Agent):
 
     def observe(self, idx, frames: list, poses: list) -> None:
         """Map the frames episodes ``idx`` see from ``poses`` ([x, y, heading])."""
-        depth, mask, floor, cats = self.perception(frames, [self.categories[i] for i in idx])
+        cats = [self.categories[i] for i in idx]
+        depth, mask, floor, labels, weak = self.perception(frames, cats)
         h, w = depth.shape[1:]
         right, up = _rays(h, w)
         for k, i in enumerate(idx):
@@ -261,9 +352,19 @@ class ModularAgent(Agent):
                 self.maps[i] = _Map(origin=(float(x), float(y)), heading=int(hd))
             self.pose[i] = (float(x), float(y), int(hd))
             m = self.maps[i]
+            m.seen += 1
             self._integrate(m, depth[k], mask[k], floor[k], right, up, x, y, hd)
+            if FALLBACK_AFTER and weak[k].any():
+                z = np.where(np.isfinite(depth[k]), depth[k], np.inf).astype(np.float64)
+                tgt = weak[k] & (z * np.sqrt(1.0 + right**2) < MAX_RANGE)
+                yaw = hd * 2 * math.pi / N_HEADINGS
+                if m.weak is None:
+                    m.weak = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
+                m.add(m.weak, *m.landing(x, y, math.cos(yaw), math.sin(yaw), z[tgt], right[tgt]))
             if LURE and self.affinity is not None and self.categories[i] >= 0:
-                self._lure(m, self.affinity[self.categories[i]], depth[k], cats[k], right, x, y, hd)
+                self._lure(
+                    m, self.affinity[self.categories[i]], depth[k], labels[k], right, x, y, hd
+                )
 
     def bumped(self, i: int) -> None:
         """Episode ``i``'s last forward move collided: the cell ahead is an obstacle."""
@@ -346,6 +447,9 @@ class ModularAgent(Agent):
         blocked = ndimage.binary_dilation((occ > free) | m.bumps[win], iterations=INFLATE)
         blocked[ai, aj] = False
         known = (free > 0) | (occ > 0)
+        late = FALLBACK_AFTER and m.seen > FALLBACK_AFTER
+        if late and m.weak is not None and target.sum() < self.perception.min_pixels:
+            target = m.weak[win]  # nothing sure found in time: the best guess
         tgt = target > 0
         local = _Local(m, win, x, y, hd, ai, aj, blocked, known)
         if target.sum() >= self.perception.min_pixels:
