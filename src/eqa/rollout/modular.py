@@ -22,7 +22,9 @@ learned. Every step the agent
    usually share a room with the question's (all in actions: the agent prefers to keep going
    the way it faces, the way it faced at the spawn, which is the expert's heading, and toward
    the object's likely room; the room affinities are counted in the train houses);
-   a Dijkstra field over the map (unknown cells cost more) gives the direction to go;
+   a Dijkstra field over the map (unknown cells cost more) gives the direction to go. After
+   :data:`FALLBACK_AFTER` frames with no target mapped, the cells where the network was unsure
+   of it (a weak target) serve as the target: the episode ends at its best guess;
 4. **acts**: turns toward that direction, else steps forward; at the goal it turns to face the
    object's mapped centre and stops (also when it keeps bumping within 1.5 m of it: the object
    may stand behind furniture). With no frontier left it stops where it is.
@@ -126,11 +128,10 @@ class CnnPerception:
     """Depth and the target's mask predicted from the RGB frame by a trained network.
 
     A pixel is the target where the network gives the question's category a probability of at
-    least its threshold: ``thresholds[category]`` where the checkpoint calibrated one on val
-    frames (``eqa train perception``), else ``confidence``. The argmax alone fires on a rare
-    category in most frames where it is absent (a class-balanced segmentation trades precision
-    for recall), and one threshold for all misses the small categories, whose probability
-    rarely reaches one half.
+    least ``thresholds[category]`` where one is given (:func:`calibrate_thresholds`; measured
+    on val, not kept), else ``confidence``. The argmax alone fires on a rare category in most
+    frames where it is absent (a class-balanced segmentation trades precision for recall).
+    Pixels at :data:`FALLBACK_CONFIDENCE` or more are the weak target, the agent's late guess.
     """
 
     name = "cnn"
@@ -353,14 +354,8 @@ class ModularAgent(Agent):
             self.pose[i] = (float(x), float(y), int(hd))
             m = self.maps[i]
             m.seen += 1
-            self._integrate(m, depth[k], mask[k], floor[k], right, up, x, y, hd)
-            if FALLBACK_AFTER and weak[k].any():
-                z = np.where(np.isfinite(depth[k]), depth[k], np.inf).astype(np.float64)
-                tgt = weak[k] & (z * np.sqrt(1.0 + right**2) < MAX_RANGE)
-                yaw = hd * 2 * math.pi / N_HEADINGS
-                if m.weak is None:
-                    m.weak = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
-                m.add(m.weak, *m.landing(x, y, math.cos(yaw), math.sin(yaw), z[tgt], right[tgt]))
+            unsure = weak[k] if FALLBACK_AFTER else None
+            self._integrate(m, depth[k], mask[k], floor[k], right, up, x, y, hd, unsure)
             if LURE and self.affinity is not None and self.categories[i] >= 0:
                 self._lure(
                     m, self.affinity[self.categories[i]], depth[k], labels[k], right, x, y, hd
@@ -380,7 +375,7 @@ class ModularAgent(Agent):
             m.stuck += 1
 
     @staticmethod
-    def _integrate(m: _Map, depth, mask, floor, right, up, x, y, hd) -> None:
+    def _integrate(m: _Map, depth, mask, floor, right, up, x, y, hd, weak=None) -> None:
         yaw = hd * 2 * math.pi / N_HEADINGS
         c, s = math.cos(yaw), math.sin(yaw)
         z = np.where(np.isfinite(depth), depth, np.inf).astype(np.float64)
@@ -410,6 +405,11 @@ class ModularAgent(Agent):
         m.add(m.occupied, i, j, 3.0)
         tgt = mask & near
         m.add(m.target, *m.landing(x, y, c, s, z[tgt], right[tgt]))
+        if weak is not None and weak.any():
+            if m.weak is None:
+                m.weak = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
+            unsure = weak & near
+            m.add(m.weak, *m.landing(x, y, c, s, z[unsure], right[unsure]))
         ai, aj = m.cell(np.array([x]), np.array([y]))
         m.add(m.free, ai, aj, 5.0)
 
