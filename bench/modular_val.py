@@ -53,6 +53,14 @@ class _Hybrid:
     def confidence(self, value: float) -> None:
         self.seg_from.confidence = value
 
+    @property
+    def thresholds(self) -> dict[int, float]:
+        return self.seg_from.thresholds
+
+    @thresholds.setter
+    def thresholds(self, value: dict[int, float]) -> None:
+        self.seg_from.thresholds = value
+
     def __call__(self, frames: list, categories: list[int]):
         depth, _, floor, _, _ = self.depth_from(frames, categories)
         _, mask, _, cats, weak = self.seg_from(frames, categories)

@@ -112,16 +112,16 @@ class TruePerception:
     needs_semantic = True
     min_pixels = TARGET_PIXELS
 
-    def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray, ...]:
-        """(N, h, w) depth (m), target and floor masks, semantic ids and weak target mask.
+    def __call__(self, frames: list, categories: list[int]) -> tuple[np.ndarray | None, ...]:
+        """(N, h, w) depth (m), target and floor masks and semantic ids of rendered frames.
 
-        Of rendered frames; the weak target is the target itself (the render is sure).
+        The fifth value, the weak target mask, is None: the render is sure, so the fallback
+        has no guess beyond the target itself and nothing is mapped for it.
         """
         s = OUTPUT_STRIDE
         depth = np.stack([f.depth[s // 2 :: s, s // 2 :: s] for f in frames])
         cat = np.stack([f.category[s // 2 :: s, s // 2 :: s] for f in frames])
-        target = cat == np.asarray(categories)[:, None, None]
-        return depth, target, cat == FLOOR, cat, target
+        return depth, cat == np.asarray(categories)[:, None, None], cat == FLOOR, cat, None
 
 
 class CnnPerception:
@@ -354,7 +354,7 @@ class ModularAgent(Agent):
             self.pose[i] = (float(x), float(y), int(hd))
             m = self.maps[i]
             m.seen += 1
-            unsure = weak[k] if FALLBACK_AFTER else None
+            unsure = weak[k] if FALLBACK_AFTER and weak is not None else None
             self._integrate(m, depth[k], mask[k], floor[k], right, up, x, y, hd, unsure)
             if LURE and self.affinity is not None and self.categories[i] >= 0:
                 self._lure(
