@@ -10,6 +10,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import sqlite3
 
 import numpy as np
@@ -568,7 +569,21 @@ def _small_dataset(tiny) -> dict:
     return copy.deepcopy(_SMALL)
 
 
-def test_a_worker_that_cannot_start_fails_the_parent_instead_of_hanging(tiny, tmp_path):
+@pytest.fixture
+def no_hang():
+    """Fail a test that waits longer than 120 s (a hung pool) instead of stalling the suite."""
+
+    def alarm(*_):
+        raise TimeoutError("the pool hung: no answer in 120 s")
+
+    before = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(120)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, before)
+
+
+def test_a_worker_that_cannot_start_fails_the_parent_instead_of_hanging(tiny, tmp_path, no_hang):
     from eqa.parallel import WorkerPool
     from eqa.rollout.episodes import HouseJob, RolloutWorker
 
@@ -577,3 +592,39 @@ def test_a_worker_that_cannot_start_fails_the_parent_instead_of_hanging(tiny, tm
     jobs = [HouseJob("s0_00000", [], ["T10"], ["Forward-only"])] * 2
     with WorkerPool(2, RolloutWorker, **kw) as pool, pytest.raises(FileNotFoundError):
         list(pool.imap(RolloutWorker.run_house, jobs))
+
+
+def test_a_failed_start_never_hangs_the_pool_while_the_other_worker_answers(no_hang):
+    # multiprocessing.Pool hung here in about half the runs (Python 3.11): the first failure
+    # ended the pool while the other worker was sending its own, holding the result queue's lock.
+    from eqa.parallel import WorkerPool
+    from pool_workers import Unbuildable
+
+    for _ in range(40):
+        with WorkerPool(2, Unbuildable) as pool, pytest.raises(FileNotFoundError, match="missing"):
+            list(pool.imap(Unbuildable.run, range(4)))
+
+
+def test_the_pool_returns_results_in_job_order_and_survives_a_failed_job(no_hang):
+    from eqa.parallel import RemoteTraceback, WorkerPool
+    from pool_workers import Squarer
+
+    with WorkerPool(2, Squarer, offset=1) as pool:
+        out = list(pool.imap(Squarer.run, range(7)))
+        assert [r for r, _ in out] == [k * k + 1 for k in range(7)]
+        assert len({pid for _, pid in out}) == 2 and os.getpid() not in {pid for _, pid in out}
+        with pytest.raises(KeyError, match="refused") as e:
+            list(pool.imap(Squarer.run, [3, -2, 4]))
+        assert isinstance(e.value.__cause__, RemoteTraceback)
+        assert "pool_workers.py" in str(e.value.__cause__)  # the worker's own traceback
+        # the same pool goes on: answers left over from the failed call are not handed out again
+        assert [r for r, _ in pool.imap(Squarer.run, [5, 6, 7])] == [26, 37, 50]
+
+
+def test_a_worker_killed_in_a_job_fails_the_parent_with_its_exit_code(no_hang):
+    # multiprocessing.Pool waits forever for a job whose process was killed (out of memory, say).
+    from eqa.parallel import WorkerPool
+    from pool_workers import Squarer
+
+    with WorkerPool(2, Squarer) as pool, pytest.raises(RuntimeError, match=r"exit code -9"):
+        list(pool.imap(Squarer.run, [1, 2, -1, 3, 4]))

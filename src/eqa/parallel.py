@@ -24,22 +24,18 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import os
+import pickle
 import signal
 import sys
+import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from multiprocessing.connection import Connection, wait
 from typing import Any, Generic, TypeVar
 
 W = TypeVar("W")
 J = TypeVar("J")
 R = TypeVar("R")
-
-# The one worker object of a worker process (set by the pool's initializer in that process), or
-# the exception its constructor raised: re-raised by the first job, so that the parent fails with
-# it (a raising Pool initializer would be restarted forever and the parent would wait).
-_worker: Any = None
-_failed: BaseException | None = None
-
 
 _log = logging.getLogger(__name__)
 
@@ -121,17 +117,48 @@ def _one_thread() -> None:
         torch.set_num_threads(1)
 
 
-def _start(factory: Callable[..., Any], kwargs: dict[str, Any]) -> None:
-    global _worker
-    # The parent handles Ctrl-C and terminates the pool; workers must not print tracebacks.
+def _serve(conn: Connection, factory: Callable[..., Any], kwargs: dict[str, Any]) -> None:
+    """A worker process: build the worker, then answer ``(method, job)`` messages until ``None``.
+
+    Each answer is ``(True, result)`` or ``(False, exception, its traceback as text)``. A worker
+    whose constructor raised answers every job with that exception, so that the parent fails
+    with it (instead of waiting for a worker that never comes).
+    """
+    # The parent handles Ctrl-C and ends the workers; workers must not print tracebacks.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
-    global _failed
     _one_thread()
+    worker, failed = None, None
     try:
-        _worker = factory(**kwargs)
+        worker = factory(**kwargs)
     except Exception as e:  # noqa: BLE001 - handed to the parent by the first job
-        _failed = e
+        failed = e, traceback.format_exc()
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):  # the parent closed the pool, or died
+            break
+        if task is None:
+            break
+        method, job = task
+        if failed is not None:
+            _answer(conn, (False, *failed))
+            continue
+        try:
+            answer = (True, method(worker, job))
+        except Exception as e:  # noqa: BLE001 - raised again in the parent
+            answer = (False, e, traceback.format_exc())
+        _answer(conn, answer)
+    if worker is not None and hasattr(worker, "close"):
+        worker.close()
+
+
+def _answer(conn: Connection, answer: tuple) -> None:
+    try:
+        conn.send(answer)
+    except (TypeError, AttributeError, pickle.PicklingError) as e:  # an answer that cannot travel
+        tb = answer[2] if not answer[0] else traceback.format_exc()
+        conn.send((False, RuntimeError(f"a worker's answer could not be sent back: {e}"), tb))
 
 
 def _die_with_parent() -> None:
@@ -148,11 +175,100 @@ def _die_with_parent() -> None:
         pass
 
 
-def _call(task: tuple[Callable[[Any, Any], Any], Any]) -> Any:
-    method, job = task
-    if _failed is not None:
-        raise _failed
-    return method(_worker, job)
+class RemoteTraceback(Exception):
+    """The traceback of an exception raised in a worker process (set as its ``__cause__``)."""
+
+    def __str__(self) -> str:
+        return "\n\n" + str(self.args[0])
+
+
+class _Processes:
+    """``n`` spawned processes, each with its own worker and its own pipe to the parent.
+
+    Not :class:`multiprocessing.Pool`: its workers share one result queue behind one lock, and a
+    worker ended (by ``terminate``, after another job failed) while it held that lock left the
+    pool's task thread waiting for the lock forever, so that the parent hung in ``terminate``.
+    Here nothing is shared between processes: ending one cannot block another or the parent, and
+    a worker that dies in a job (killed, out of memory) fails the parent at once.
+    """
+
+    def __init__(self, n: int, factory: Callable[..., Any], kwargs: dict[str, Any]):
+        ctx = mp.get_context("spawn")
+        self.procs: list[Any] = []
+        self.conns: list[Connection] = []
+        for _ in range(n):
+            here, there = ctx.Pipe()
+            p = ctx.Process(target=_serve, args=(there, factory, kwargs), daemon=True)
+            p.start()
+            there.close()  # so that the worker's death reads as EOF here
+            self.procs.append(p)
+            self.conns.append(here)
+        self.busy: set[int] = set()  # workers with an answer not yet read (an abandoned imap)
+
+    def imap(self, method: Callable[[Any, Any], Any], jobs: Iterable[Any]) -> Iterator[Any]:
+        """Results in job order; each free worker takes the next job."""
+        for w in sorted(self.busy):  # answers an abandoned imap left behind are not ours
+            self._receive(w, None)
+        self.busy.clear()
+        jobs = list(jobs)
+        queue = deque(range(len(jobs)))
+        idle = list(range(len(self.procs)))[::-1]
+        running: dict[int, int] = {}  # worker -> job index
+        done: dict[int, Any] = {}
+        first = 0  # the next result to hand out
+        while first < len(jobs):
+            while idle and queue:
+                w, k = idle.pop(), queue.popleft()
+                self.conns[w].send((method, jobs[k]))
+                running[w] = k
+                self.busy.add(w)
+            for conn in wait([self.conns[w] for w in running]):
+                w = self.conns.index(conn)  # type: ignore[arg-type]
+                k = running.pop(w)
+                self.busy.discard(w)
+                done[k] = self._receive(w, k)
+                idle.append(w)
+            while first in done:
+                yield done.pop(first)
+                first += 1
+
+    def _receive(self, w: int, k: int | None) -> Any:
+        try:
+            answer = self.conns[w].recv()
+        except (EOFError, OSError):
+            p = self.procs[w]
+            p.join(5)
+            raise RuntimeError(
+                f"worker process {p.pid} died (exit code {p.exitcode}) while running "
+                f"{'an earlier job' if k is None else f'job {k}'}: killed, or out of memory? "
+                "Try fewer --workers"
+            ) from None
+        if answer[0]:
+            return answer[1]
+        _, error, tb = answer
+        raise error from RemoteTraceback(tb)
+
+    def close(self) -> None:
+        """Ask the idle workers to close (their renderers with them); end the busy ones."""
+        for w, (p, c) in enumerate(zip(self.procs, self.conns, strict=True)):
+            if w in self.busy:  # mid-job: its answer would only be thrown away
+                p.terminate()
+                continue
+            try:
+                c.send(None)
+            except OSError:  # its pipe is gone: it has died already
+                pass
+        for p in self.procs:
+            p.join(5)
+            if p.exitcode is None:
+                p.terminate()
+                p.join(5)
+            if p.exitcode is None:  # pragma: no cover - a worker that ignores SIGTERM
+                p.kill()
+                p.join()
+        for c in self.conns:
+            c.close()
+        self.procs, self.conns = [], []
 
 
 class WorkerPool(Generic[W]):
@@ -171,7 +287,7 @@ class WorkerPool(Generic[W]):
         at_most = kwargs.pop("_at_most", None)
         self.workers = max(1, workers)
         self.local: W | None = None
-        self.pool = None
+        self.procs: _Processes | None = None
         self.ray: _RayActors | None = None
         if _ray_address is not None:
             self.workers = max(1, min(ray_cpus(), at_most or ray_cpus()))
@@ -179,26 +295,24 @@ class WorkerPool(Generic[W]):
         elif self.workers == 1:
             self.local = factory(**kwargs)
         else:
-            ctx = mp.get_context("spawn")
-            self.pool = ctx.Pool(self.workers, initializer=_start, initargs=(factory, kwargs))
+            self.procs = _Processes(self.workers, factory, kwargs)
 
     def imap(self, method: Callable[[W, J], R], jobs: Iterable[J]) -> Iterator[R]:
         """``method(worker, job)`` for every job, results in job order."""
         if self.ray is not None:
             return self.ray.imap(method, jobs)
-        if self.pool is None:
+        if self.procs is None:
             return (method(self.local, j) for j in jobs)
-        return self.pool.imap(_call, [(method, j) for j in jobs], chunksize=1)
+        return self.procs.imap(method, jobs)
 
     def close(self) -> None:
         """Stop the processes (or close the in-process worker, releasing its renderer)."""
         if self.ray is not None:
             self.ray.close()
             self.ray = None
-        if self.pool is not None:
-            self.pool.terminate()
-            self.pool.join()
-            self.pool = None
+        if self.procs is not None:
+            self.procs.close()
+            self.procs = None
         if self.local is not None and hasattr(self.local, "close"):
             self.local.close()
         self.local = None

@@ -1,0 +1,33 @@
+"""Small workers for the WorkerPool tests: stdlib only, so that a spawned process starts fast."""
+
+import os
+import signal
+
+
+class Squarer:
+    """Squares its jobs; a job of -1 kills its own process, a job of -2 raises."""
+
+    def __init__(self, offset: int = 0):
+        self.offset = offset
+
+    def run(self, job: int) -> tuple[int, int]:
+        if job == -1:
+            os.kill(os.getpid(), signal.SIGKILL)
+        if job == -2:
+            raise KeyError("job -2 is refused")
+        return job * job + self.offset, os.getpid()
+
+
+class Unbuildable:
+    """A worker whose constructor fails after a random pause, as a missing checkpoint does."""
+
+    def __init__(self):
+        import random
+        import time
+
+        time.sleep(random.random() * 0.2)
+        # a long message: sending it back takes long enough for the other failure to end the pool
+        raise FileNotFoundError("no such checkpoint: missing.pt" + " " * (8 << 20))
+
+    def run(self, job: int) -> int:  # never reached
+        return job
