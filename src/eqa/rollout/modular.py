@@ -95,6 +95,13 @@ LURE_PIXELS = 12
 # -> 0.70 / 2.07 / 4.31 m, %stop 60 / 55 / 26 -> 72 / 69 / 44 (README "What we tried" item 5).
 FALLBACK_AFTER = 60
 FALLBACK_CONFIDENCE = 0.2
+# Measured, off: a frontier costs FAR_WEIGHT actions less per forward step (0.25 m) it lies
+# from the spawn, once the episode has seen FAR_AFTER frames (from T-50, Modular-True never
+# enters the target's room in half its val episodes). Val, all 67 houses, Modular-CNN with 0.5
+# after 30 frames: accuracy 49.7 / 45.3 / 31.8 -> 49.1 / 44.9 / 33.6%, d_T at T-50 4.36 ->
+# 4.24 m, at T-10 0.72 -> 0.81 m: within noise (README "What we tried" item 5).
+FAR_WEIGHT = 0.0
+FAR_AFTER = 0
 
 
 def question_category(program: list[dict]) -> str | None:
@@ -500,6 +507,9 @@ class ModularAgent(Agent):
         if HEADING_PRIOR:
             off = _off_heading(np.arctan2(cy - m.origin[1], cx - m.origin[0]), m.heading)
             cost += HEADING_PRIOR * np.abs(off) * ACTIONS_PER_RAD
+        if FAR_WEIGHT and m.seen > FAR_AFTER:
+            away = np.hypot(cx - m.origin[0], cy - m.origin[1]) / AGENT.forward_step
+            cost -= FAR_WEIGHT * away
         if LURE and m.lure is not None:
             size = 2 * int(round(LURE_RADIUS / CELL)) + 1
             near = ndimage.maximum_filter(m.lure[local.win], size=size, mode="constant")

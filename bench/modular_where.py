@@ -1,0 +1,81 @@
+"""Where a modular row's episodes go wrong, from one spawn (what README's "What we tried" quotes).
+
+Usage (from the repository root, after `make demo` or `make test` made .venv):
+
+    .venv/bin/python bench/modular_where.py --row Modular-True --houses 0:27 --spawn T50
+    .venv/bin/python bench/modular_where.py --row Modular-CNN --set '{"FAR_WEIGHT": 0.5}'
+
+For the houses ``A:B`` of the sorted val split, prints per episode means: accuracy, %stop,
+actions and how many were forward moves, whether the agent ever entered the target's room or
+came within the target margin (0.5 m, the region the answerer's best views are from) and when,
+and how the episodes that never came near ended. ``--set`` patches constants of
+eqa.rollout.modular, as in bench/modular_val.py. One process, one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from eqa.evaluate.nav import episode_metrics
+from eqa.models.checkpoint import SHIPPED
+from eqa.rollout import modular
+from eqa.rollout.episodes import HouseJob, RolloutWorker
+from eqa.sim.agent import FORWARD
+
+NEAR = 0.5  # metres from the target region that count as having come near
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of cnn.pt, vqa.pt, perception.pt")
+    ap.add_argument("--row", choices=modular.MODULAR_ROWS, default="Modular-True")
+    ap.add_argument("--houses", default="0:27", help="A:B, a slice of the sorted val houses")
+    ap.add_argument("--spawn", default="T50", choices=["T10", "T30", "T50"])
+    ap.add_argument("--set", default="{}", help="JSON of constants to patch")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    for k, v in json.loads(args.set).items():
+        if not hasattr(modular, k):
+            raise SystemExit(f"--set: eqa.rollout.modular has no constant {k!r}")
+        setattr(modular, k, v)
+    ckpt = Path(args.ckpt)
+    w = RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
+    ds = w.dataset
+    a, b = map(int, args.houses.split(":"))
+    rows = []
+    for hid in sorted(ds["splits"]["val"])[a:b]:
+        qs = [q["id"] for q in ds["questions"].get(hid, [])]
+        for e in w.run_house(HouseJob(hid, qs, [args.spawn], [args.row]))[0]:
+            d = np.asarray(e.distances, float)
+            room = [k for k, r in enumerate(e.rooms) if r == e.target_room]
+            near = np.nonzero(d <= NEAR)[0]
+            m = episode_metrics(e)
+            rows.append((m["accuracy"], m["stop"], len(e.actions),
+                         sum(act == FORWARD for act in e.actions),
+                         room[0] if room else -1, near[0] if len(near) else -1))  # fmt: skip
+    acc, stop, n, fwd, room, near = np.array(rows, float).T
+    never = near < 0
+    print(f"{args.row} {args.spawn}, val houses {args.houses}, {args.set}: {len(rows)} episodes")
+    print(f"  accuracy {acc.mean():.3f}, stop {stop.mean():.2f}, actions {n.mean():.0f} "
+          f"({fwd.mean():.0f} forward)")  # fmt: skip
+    print(f"  ever in the target's room {np.mean(room >= 0):.2f} (first at action "
+          f"{room[room >= 0].mean():.0f}); ever within {NEAR} m {np.mean(~never):.2f}"
+          + (f" (first at {near[~never].mean():.0f})" if (~never).any() else ""))  # fmt: skip
+    if never.any():
+        print(f"  never near: {never.sum()}: stopped {stop[never].mean():.2f}, ever in the room "
+              f"{np.mean(room[never] >= 0):.2f}, accuracy {acc[never].mean():.3f}")  # fmt: skip
+    if (~never).any():
+        print(
+            f"  near: {(~never).sum()}: stopped {stop[~never].mean():.2f}, "
+            f"accuracy {acc[~never].mean():.3f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
