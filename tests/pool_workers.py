@@ -5,7 +5,7 @@ import signal
 
 
 class Squarer:
-    """Squares its jobs; a job of -1 kills its own process, a job of -2 raises."""
+    """Squares its jobs; a job of -1 kills its own process, -2 raises, 0 takes 0.3 s."""
 
     def __init__(self, offset: int = 0):
         self.offset = offset
@@ -15,6 +15,10 @@ class Squarer:
             os.kill(os.getpid(), signal.SIGKILL)
         if job == -2:
             raise KeyError("job -2 is refused")
+        if job == 0:
+            import time
+
+            time.sleep(0.3)
         return job * job + self.offset, os.getpid()
 
 

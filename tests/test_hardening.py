@@ -610,15 +610,31 @@ def test_the_pool_returns_results_in_job_order_and_survives_a_failed_job(no_hang
     from pool_workers import Squarer
 
     with WorkerPool(2, Squarer, offset=1) as pool:
-        out = list(pool.imap(Squarer.run, range(7)))
+        out = list(pool.imap(Squarer.run, range(7)))  # job 0 is slow: 1-6 finish first
         assert [r for r, _ in out] == [k * k + 1 for k in range(7)]
         assert len({pid for _, pid in out}) == 2 and os.getpid() not in {pid for _, pid in out}
+        results = []
         with pytest.raises(KeyError, match="refused") as e:
-            list(pool.imap(Squarer.run, [3, -2, 4]))
+            results.extend(r for r, _ in pool.imap(Squarer.run, [0, -2, 4]))
+        assert results == [1]  # the jobs before the failed one are handed out first
         assert isinstance(e.value.__cause__, RemoteTraceback)
         assert "pool_workers.py" in str(e.value.__cause__)  # the worker's own traceback
-        # the same pool goes on: answers left over from the failed call are not handed out again
-        assert [r for r, _ in pool.imap(Squarer.run, [5, 6, 7])] == [26, 37, 50]
+        # the same pool goes on; answers (and errors) an abandoned call left are not handed out
+        with pytest.raises(KeyError):
+            list(pool.imap(Squarer.run, [-2, -2]))
+        for _ in range(2):
+            assert [r for r, _ in pool.imap(Squarer.run, [5, 6, 7])] == [26, 37, 50]
+        # one imap at a time: a later one ends the earlier, which then says so (job 1 is slow,
+        # so the first answer comes while the other worker still runs its job)
+        first = pool.imap(Squarer.run, [1, 0, 0, 0])
+        assert next(first)[0] == 2
+        assert [r for r, _ in pool.imap(Squarer.run, [2])] == [5]
+        with pytest.raises(RuntimeError, match="ended by a later imap"):
+            list(first)
+        # a worker that died while idle is named, with its exit code
+        os.kill(out[-1][1], signal.SIGKILL)
+        with pytest.raises(RuntimeError, match="exit code -9"):
+            list(pool.imap(Squarer.run, range(4)))
 
 
 def test_a_worker_killed_in_a_job_fails_the_parent_with_its_exit_code(no_hang):

@@ -31,7 +31,7 @@ import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from multiprocessing.connection import Connection, wait
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, NoReturn, TypeVar
 
 W = TypeVar("W")
 J = TypeVar("J")
@@ -154,11 +154,15 @@ def _serve(conn: Connection, factory: Callable[..., Any], kwargs: dict[str, Any]
 
 
 def _answer(conn: Connection, answer: tuple) -> None:
+    """Send ``answer``; one that cannot travel (or be rebuilt there) becomes a RuntimeError."""
     try:
+        if not answer[0]:
+            pickle.loads(pickle.dumps(answer[1]))  # an exception the parent could not rebuild
         conn.send(answer)
-    except (TypeError, AttributeError, pickle.PicklingError) as e:  # an answer that cannot travel
+    except Exception as e:  # noqa: BLE001 - the parent gets the error and the traceback
         tb = answer[2] if not answer[0] else traceback.format_exc()
-        conn.send((False, RuntimeError(f"a worker's answer could not be sent back: {e}"), tb))
+        error = RuntimeError(f"a worker's answer could not be sent back: {e!r}")
+        conn.send((False, error, tb))
 
 
 def _die_with_parent() -> None:
@@ -189,64 +193,82 @@ class _Processes:
     worker ended (by ``terminate``, after another job failed) while it held that lock left the
     pool's task thread waiting for the lock forever, so that the parent hung in ``terminate``.
     Here nothing is shared between processes: ending one cannot block another or the parent, and
-    a worker that dies in a job (killed, out of memory) fails the parent at once.
+    a worker that dies (killed, out of memory) fails the parent at once. One :meth:`imap` at a
+    time: starting another ends the one before, which raises if resumed while it still needs
+    the workers.
     """
 
     def __init__(self, n: int, factory: Callable[..., Any], kwargs: dict[str, Any]):
         ctx = mp.get_context("spawn")
         self.procs: list[Any] = []
         self.conns: list[Connection] = []
-        for _ in range(n):
-            here, there = ctx.Pipe()
-            p = ctx.Process(target=_serve, args=(there, factory, kwargs), daemon=True)
-            p.start()
-            there.close()  # so that the worker's death reads as EOF here
-            self.procs.append(p)
-            self.conns.append(here)
-        self.busy: set[int] = set()  # workers with an answer not yet read (an abandoned imap)
+        self.busy: set[int] = set()  # workers with an answer not yet read
+        self.generation = 0  # the imap call that owns the workers
+        try:
+            for _ in range(n):
+                here, there = ctx.Pipe()
+                p = ctx.Process(target=_serve, args=(there, factory, kwargs), daemon=True)
+                p.start()
+                there.close()  # so that the worker's death reads as EOF here
+                self.procs.append(p)
+                self.conns.append(here)
+        except BaseException:
+            self.close()
+            raise
 
     def imap(self, method: Callable[[Any, Any], Any], jobs: Iterable[Any]) -> Iterator[Any]:
-        """Results in job order; each free worker takes the next job."""
+        """Results in job order, a failed job raising in its turn; free workers take jobs."""
+        self.generation += 1
+        mine = self.generation
         for w in sorted(self.busy):  # answers an abandoned imap left behind are not ours
-            self._receive(w, None)
-        self.busy.clear()
+            self.busy.discard(w)
+            self._receive(w, None)  # its job's error is dropped; a dead worker still raises
         jobs = list(jobs)
         queue = deque(range(len(jobs)))
         idle = list(range(len(self.procs)))[::-1]
         running: dict[int, int] = {}  # worker -> job index
-        done: dict[int, Any] = {}
+        done: dict[int, tuple] = {}  # job index -> (ok, result or exception, traceback)
         first = 0  # the next result to hand out
         while first < len(jobs):
+            if self.generation != mine:
+                raise RuntimeError("this imap was ended by a later imap on the same pool")
             while idle and queue:
                 w, k = idle.pop(), queue.popleft()
-                self.conns[w].send((method, jobs[k]))
-                running[w] = k
                 self.busy.add(w)
+                try:
+                    self.conns[w].send((method, jobs[k]))
+                except OSError:  # the worker died while idle
+                    self._died(w, k)
+                running[w] = k
             for conn in wait([self.conns[w] for w in running]):
                 w = self.conns.index(conn)  # type: ignore[arg-type]
                 k = running.pop(w)
-                self.busy.discard(w)
                 done[k] = self._receive(w, k)
+                self.busy.discard(w)
                 idle.append(w)
             while first in done:
-                yield done.pop(first)
+                ok, value, tb = done.pop(first)
                 first += 1
+                if not ok:
+                    raise value from RemoteTraceback(tb)
+                yield value
 
-    def _receive(self, w: int, k: int | None) -> Any:
+    def _receive(self, w: int, k: int | None) -> tuple:
+        """Worker ``w``'s answer: (True, result, None) or (False, exception, traceback)."""
         try:
             answer = self.conns[w].recv()
-        except (EOFError, OSError):
-            p = self.procs[w]
-            p.join(5)
-            raise RuntimeError(
-                f"worker process {p.pid} died (exit code {p.exitcode}) while running "
-                f"{'an earlier job' if k is None else f'job {k}'}: killed, or out of memory? "
-                "Try fewer --workers"
-            ) from None
-        if answer[0]:
-            return answer[1]
-        _, error, tb = answer
-        raise error from RemoteTraceback(tb)
+        except (EOFError, ConnectionError):
+            self._died(w, k)
+        return (True, answer[1], None) if answer[0] else answer
+
+    def _died(self, w: int, k: int | None) -> NoReturn:
+        p = self.procs[w]
+        p.join(5)
+        raise RuntimeError(
+            f"worker process {p.pid} died (exit code {p.exitcode}) while running "
+            f"{'an earlier job' if k is None else f'job {k}'}: killed, or out of memory? "
+            "Try fewer --workers"
+        ) from None
 
     def close(self) -> None:
         """Ask the idle workers to close (their renderers with them); end the busy ones."""
@@ -268,7 +290,7 @@ class _Processes:
                 p.join()
         for c in self.conns:
             c.close()
-        self.procs, self.conns = [], []
+        self.procs, self.conns, self.busy = [], [], set()
 
 
 class WorkerPool(Generic[W]):
