@@ -4,8 +4,17 @@ import os
 import signal
 
 
+class Picky(Exception):
+    """An exception that pickles but cannot be rebuilt from its pickle (a required argument)."""
+
+    def __init__(self, what: str, why: str):
+        super().__init__(what)
+        self.why = why
+
+
 class Squarer:
-    """Squares its jobs; a job of -1 kills its own process, -2 raises, 0 takes 0.3 s."""
+    """Squares its jobs; a job of -1 kills its own process, -2 raises, -3 raises a Picky, 0
+    takes 0.3 s."""
 
     def __init__(self, offset: int = 0):
         self.offset = offset
@@ -15,6 +24,8 @@ class Squarer:
             os.kill(os.getpid(), signal.SIGKILL)
         if job == -2:
             raise KeyError("job -2 is refused")
+        if job == -3:
+            raise Picky("job -3", "is picky")
         if job == 0:
             import time
 

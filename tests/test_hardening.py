@@ -624,6 +624,10 @@ def test_the_pool_returns_results_in_job_order_and_survives_a_failed_job(no_hang
             list(pool.imap(Squarer.run, [-2, -2]))
         for _ in range(2):
             assert [r for r, _ in pool.imap(Squarer.run, [5, 6, 7])] == [26, 37, 50]
+        # an error the parent could not rebuild still arrives, with the worker's traceback
+        with pytest.raises(RuntimeError, match="could not be sent back") as e:
+            list(pool.imap(Squarer.run, [-3]))
+        assert "Picky: job -3" in str(e.value.__cause__)
         # one imap at a time: a later one ends the earlier, which then says so (job 1 is slow,
         # so the first answer comes while the other worker still runs its job)
         first = pool.imap(Squarer.run, [1, 0, 0, 0])
