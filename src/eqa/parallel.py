@@ -142,27 +142,37 @@ def _serve(conn: Connection, factory: Callable[..., Any], kwargs: dict[str, Any]
             break
         method, job = task
         if failed is not None:
-            _answer(conn, (False, *failed))
-            continue
-        try:
-            answer = (True, method(worker, job))
-        except Exception as e:  # noqa: BLE001 - raised again in the parent
-            answer = (False, e, traceback.format_exc())
-        _answer(conn, answer)
+            answer = (False, *failed)
+        else:
+            try:
+                answer = (True, method(worker, job))
+            except Exception as e:  # noqa: BLE001 - raised again in the parent
+                answer = (False, e, traceback.format_exc())
+        if not _answer(conn, answer):
+            break
     if worker is not None and hasattr(worker, "close"):
         worker.close()
 
 
-def _answer(conn: Connection, answer: tuple) -> None:
-    """Send ``answer``; one that cannot travel (or be rebuilt there) becomes a RuntimeError."""
+def _answer(conn: Connection, answer: tuple) -> bool:
+    """Send ``answer``; one that cannot travel (or be rebuilt there) becomes a RuntimeError.
+
+    False where the parent is gone (its pipe closed).
+    """
     try:
         if not answer[0]:
             pickle.loads(pickle.dumps(answer[1]))  # an exception the parent could not rebuild
         conn.send(answer)
+    except OSError:
+        return False
     except Exception as e:  # noqa: BLE001 - the parent gets the error and the traceback
         tb = answer[2] if not answer[0] else traceback.format_exc()
         error = RuntimeError(f"a worker's answer could not be sent back: {e!r}")
-        conn.send((False, error, tb))
+        try:
+            conn.send((False, error, tb))
+        except OSError:
+            return False
+    return True
 
 
 def _die_with_parent() -> None:
