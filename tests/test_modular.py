@@ -204,6 +204,14 @@ def _corridor() -> tuple[_Map, int, int]:
     return m, int(i0), int(j0)
 
 
+def _first_action(agent: ModularAgent, m: _Map) -> int:
+    """Episode 0's decision on map ``m`` after one frame: at the spawn cell, facing north."""
+    agent.maps[0] = m
+    m.goal, m.seen = None, 1
+    agent.pose[0] = (0.05, 0.05, N_HEADINGS // 4)
+    return agent._decide(0)
+
+
 def test_exploration_prefers_the_way_the_agent_faced_at_its_spawn(monkeypatch):
     from eqa.rollout import modular
     from eqa.sim.agent import TURN_LEFT, TURN_RIGHT
@@ -213,40 +221,28 @@ def test_exploration_prefers_the_way_the_agent_faced_at_its_spawn(monkeypatch):
     agent = ModularAgent(TruePerception())
     agent.start(np.zeros((1, 4), dtype=np.int64), categories=[-1])
 
-    def first_action() -> int:
-        agent.maps[0] = m
-        m.goal = None
-        agent.pose[0] = (0.05, 0.05, N_HEADINGS // 4)
-        return agent._decide(0)
-
-    assert first_action() == TURN_RIGHT  # toward the east end, ahead of the spawn's heading
+    assert _first_action(agent, m) == TURN_RIGHT  # the east end, ahead of the spawn's heading
     monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
-    assert first_action() == TURN_LEFT  # without the prior: the nearer, west end
+    assert _first_action(agent, m) == TURN_LEFT  # without the prior: the nearer, west end
 
 
 def test_exploration_reaches_away_from_the_spawn_with_the_far_bonus(monkeypatch):
     from eqa.rollout import modular
     from eqa.sim.agent import TURN_LEFT, TURN_RIGHT
 
-    # The corridor, the heading prior off, the agent at its spawn facing north after one frame:
-    # the west end is one cell nearer, so the east end is also one cell farther from the spawn.
+    # The corridor, the heading prior off, the agent at its spawn facing north: the west end is
+    # one cell nearer, so the east end is also one cell farther from the spawn.
     monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
     monkeypatch.setattr(modular, "FAR_WEIGHT", 0.0)
     m, _, _ = _corridor()
     agent = ModularAgent(TruePerception())
     agent.start(np.zeros((1, 4), dtype=np.int64), categories=[-1])
 
-    def first_action() -> int:
-        agent.maps[0] = m
-        m.goal, m.seen = None, 1
-        agent.pose[0] = (0.05, 0.05, N_HEADINGS // 4)
-        return agent._decide(0)
-
-    assert first_action() == TURN_LEFT  # the nearer west end
+    assert _first_action(agent, m) == TURN_LEFT  # the nearer west end
     monkeypatch.setattr(modular, "FAR_WEIGHT", 2.0)
-    assert first_action() == TURN_RIGHT  # 0.4 actions more to walk, 0.8 less for being far
+    assert _first_action(agent, m) == TURN_RIGHT  # 0.4 actions more to walk, 0.8 less for being far
     monkeypatch.setattr(modular, "FAR_WEIGHT", 0.5)
-    assert first_action() == TURN_LEFT  # 0.2 less does not pay for the walk
+    assert _first_action(agent, m) == TURN_LEFT  # 0.2 less does not pay for the walk
 
 
 def test_the_lure_maps_objects_that_share_a_room_and_draws_exploration_to_them(tiny, monkeypatch):
@@ -291,18 +287,12 @@ def test_the_lure_maps_objects_that_share_a_room_and_draws_exploration_to_them(t
     agent = ModularAgent(TruePerception(), affinity=aff)
     agent.start(np.zeros((1, 4), dtype=np.int64), categories=[t])
 
-    def first_action() -> int:
-        agent.maps[0] = m
-        m.goal = None
-        agent.pose[0] = (0.05, 0.05, N_HEADINGS // 4)
-        return agent._decide(0)
-
-    assert first_action() == TURN_LEFT
+    assert _first_action(agent, m) == TURN_LEFT
     m.lure = np.zeros_like(m.free)
     m.lure[i0, j0 + 14] = 0.8
-    assert first_action() == TURN_RIGHT
+    assert _first_action(agent, m) == TURN_RIGHT
     monkeypatch.setattr(modular, "LURE", 0.0)
-    assert first_action() == TURN_LEFT
+    assert _first_action(agent, m) == TURN_LEFT
 
 
 def test_an_episode_that_finds_nothing_in_time_ends_at_its_best_guess(monkeypatch):
