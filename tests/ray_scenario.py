@@ -5,7 +5,9 @@ worker node, one CPU each, separate raylets), then through it
 
 1. ``eqa dataset build --preset tiny --ray ADDRESS`` into OUT/build (a subprocess, the CLI path),
 2. ``eqa eval nav --ray ADDRESS --json`` of the rows that need no navigator into OUT/eval.json,
-3. the same build into OUT/killed, in this process, with the worker node removed (its raylet and
+3. a pool of two actors whose second job fails at once while the first still runs: the first
+   job's result comes first, then the failure (OUT/in_turn.json), as with local processes;
+4. the same build into OUT/killed, in this process, with the worker node removed (its raylet and
    actors killed) once the expert stage has written its first house.
 
 The test compares what it wrote with local runs. Usage: ``ray_scenario.py OUT DATA CKPT``.
@@ -27,9 +29,31 @@ from ray.cluster_utils import Cluster
 
 from eqa.data.build import build_dataset
 from eqa.data.config import load_config
-from eqa.parallel import use_ray
+from eqa.parallel import WorkerPool, use_ray
 
 ROWS = ["--row", "Forward-only", "--row", "Random", "--row", "ShortestPath+VQA"]
+
+
+class Refuser:
+    """Squares a job after ``job`` tenths of a second; refuses a negative one at once."""
+
+    def run(self, job: int) -> int:
+        if job < 0:
+            raise KeyError(f"job {job} is refused")
+        time.sleep(job / 10)
+        return job * job
+
+
+def in_turn() -> dict:
+    """What a Ray pool hands out when its job 1 fails while job 0 is still running."""
+    got: list = []
+    with WorkerPool(2, Refuser) as pool:
+        try:
+            for r in pool.imap(Refuser.run, [10, -1, 3]):
+                got.append(r)
+        except KeyError as e:
+            return {"got": got, "error": repr(e), "actors": pool.workers}
+    return {"got": got, "error": None, "actors": pool.workers}
 
 
 def eqa(*args: str) -> subprocess.CompletedProcess:
@@ -58,6 +82,7 @@ def main(out: Path, data: Path, ckpt: Path) -> None:
         (out / "eval.json").write_text(r.stdout)
 
         use_ray(cluster.address)
+        (out / "in_turn.json").write_text(json.dumps(in_turn()))
         retries: list[str] = []
         handler = logging.Handler()
         handler.emit = lambda record: retries.append(record.getMessage())  # type: ignore

@@ -76,7 +76,14 @@ def test_two_node_ray_cluster_gives_the_local_bytes_and_survives_a_lost_node(
     assert loc.exit_code == 0, loc.output
     assert json.loads((out / "eval.json").read_text())["rows"] == json.loads(loc.stdout)["rows"]
 
-    # 3. A worker node removed mid-build: its job ran again elsewhere, and the bytes are the same.
+    # 3. A failed job raises in its turn, after the results of the jobs before it.
+    assert json.loads((out / "in_turn.json").read_text()) == {
+        "got": [100],
+        "error": "KeyError('job -1 is refused')",
+        "actors": 2,
+    }
+
+    # 4. A worker node removed mid-build: its job ran again elsewhere, and the bytes are the same.
     killed = json.loads((out / "killed.json").read_text())
     assert killed["nodes_before"] == 2
     assert any("runs again" in m for m in killed["retries"]), killed

@@ -30,6 +30,7 @@ import sys
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from typing import Any, Generic, NoReturn, TypeVar
 
@@ -389,6 +390,13 @@ class _RayWorker:
         return method(self.worker, job)
 
 
+@dataclass(frozen=True)
+class _Raised:
+    """A job's exception, kept until the results before it have been handed out."""
+
+    error: BaseException
+
+
 class _RayActors:
     """``n`` actors spread over the cluster's nodes; jobs go to whichever actor is free."""
 
@@ -399,7 +407,7 @@ class _RayActors:
         self.actors = [actor.remote(factory, kwargs) for _ in range(n)]
 
     def imap(self, method: Callable[[Any, Any], Any], jobs: Iterable[Any]) -> Iterator[Any]:
-        """Results in job order; a job whose actor died is queued again for the others."""
+        """Results in job order, a failed job raising in its turn; a lost actor's job runs again."""
         import ray
         from ray.exceptions import RayActorError, RayTaskError
 
@@ -421,8 +429,9 @@ class _RayActors:
             try:
                 done[k] = ray.get(ref)
                 idle.append(a)
-            except RayTaskError as e:  # the job itself raised: as a local pool would
-                raise (e.cause if isinstance(e.cause, BaseException) else e) from None
+            except RayTaskError as e:  # the job itself raised: in its turn, as the local pool
+                done[k] = _Raised(e.cause if isinstance(e.cause, BaseException) else e)
+                idle.append(a)
             except RayActorError:  # its node died (or the process was killed): run it elsewhere
                 self.actors.remove(a)
                 _log.warning(
@@ -434,8 +443,11 @@ class _RayActors:
                     raise RuntimeError(f"job {k} lost its Ray worker {retries[k]} times") from None
                 queue.appendleft(k)
             while first in done:
-                yield done.pop(first)
+                value = done.pop(first)
                 first += 1
+                if isinstance(value, _Raised):
+                    raise value.error from None
+                yield value
 
     def close(self) -> None:
         """End the actors (their processes, renderers included)."""
