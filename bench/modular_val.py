@@ -15,7 +15,7 @@ segmentation from another perception network and its depth from ``--ckpt``'s;
 ``--thresholds`` gives Modular-CNN per-category target thresholds (a JSON file of category
 names, from ``bench/perception_detect.py --calibrate``). Prints accuracy,
 d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted val split, answered by the
-shipped VQA. One process, one
+shipped VQA, then the accuracy per question type. One process, one
 core (two runs side by side do not slow each other): about 90 s per run of 5 houses for
 Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 17 minutes).
 """
@@ -112,13 +112,17 @@ def main() -> None:
         for hid in houses:
             qs = [q["id"] for q in ds["questions"].get(hid, [])]
             eps += w.run_house(HouseJob(hid, qs, ["T10", "T30", "T50"], [args.row]))[0]
-        cells = aggregate(eps, types)["rows"][args.row]
+        table = aggregate(eps, types)
+        cells = table["rows"][args.row]
         line = "  ".join(
             f"{sp}: acc {c['accuracy'] * 100:4.1f} dT {c['d_T']:.2f} stop {c['stop'] * 100:3.0f}"
             f" vis {c['visible'] * 100:3.0f}"
             for sp, c in cells.items()
         )
         print(f"{kind} {json.dumps(v)} ({time.perf_counter() - t0:.0f} s)  {line}", flush=True)
+        for qtype, by_spawn in sorted(table["by_type"][args.row].items()):
+            accs = " / ".join(f"{c['accuracy'] * 100:4.1f}" for c in by_spawn.values())
+            print(f"    {qtype}: acc {accs}", flush=True)
 
 
 if __name__ == "__main__":

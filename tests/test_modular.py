@@ -15,9 +15,11 @@ from eqa.rollout.modular import (
     CELL,
     ModularAgent,
     TruePerception,
+    _between,
     _Map,
     category_ids,
     question_category,
+    question_relation,
 )
 from eqa.sim.agent import N_HEADINGS
 from eqa.sim.render import Renderer
@@ -32,6 +34,25 @@ def test_the_category_comes_from_the_questions_program():
     ]
     assert question_category(program) == "sofa"
     assert category_ids([program, [{"op": "rooms"}]]) == [SEMANTIC_ID["sofa"], -1]
+
+
+def test_a_preposition_question_faces_between_its_object_and_the_one_beside_it():
+    program = [
+        {"op": "objects"},
+        {"op": "filter_category", "inputs": [0], "args": ["exercise_bike"]},
+        {"op": "unique", "inputs": [1]},
+        {"op": "relate", "inputs": [2], "args": ["next to"]},
+        {"op": "query_category", "inputs": [3]},
+    ]
+    assert question_relation(program) == "next to"
+    assert question_relation([{"op": "objects"}, {"op": "query_color", "inputs": [0]}]) is None
+    tgt = np.zeros((40, 40), bool)
+    tgt[20:23, 10:13] = True  # the X, centre (21, 11)
+    others = np.zeros((40, 40), np.float32)
+    others[20:23, 16:19] = 1.0  # an object 0.6 m beside it, centre (21, 17)
+    others[20:23, 35:38] = 5.0  # one 2.4 m away, past RELATE_RADIUS: not counted
+    assert _between(21.0, 11.0, tgt, others) == pytest.approx((21.0, 14.0))
+    assert _between(21.0, 11.0, tgt, np.zeros_like(others)) == (21.0, 11.0)
 
 
 def test_the_map_puts_the_wall_ahead_where_the_depth_says_and_free_space_before_it(tiny):

@@ -49,6 +49,7 @@ from eqa.rollout.modular import (
     ModularAgent,
     TruePerception,
     category_ids,
+    question_relation,
     room_affinity,
 )
 from eqa.sim.agent import N_HEADINGS, Collider, Pose, step_pose
@@ -331,7 +332,9 @@ class RolloutWorker:
                 ]
                 ag.start(tokens, first, actions=plans)
             elif isinstance(ag, ModularAgent):
-                ag.start(tokens, first, categories=category_ids([e.q["program"] for e in members]))
+                programs = [e.q["program"] for e in members]
+                ag.start(tokens, first, categories=category_ids(programs),
+                         relations=[question_relation(p) is not None for p in programs])  # fmt: skip
             else:
                 ag.start(tokens, first)
             for slot, e in enumerate(members):

@@ -102,6 +102,25 @@ FALLBACK_CONFIDENCE = 0.2
 # 4.24 m, at T-10 0.72 -> 0.81 m: within noise (README "What we tried" item 5).
 FAR_WEIGHT = 0.0
 FAR_AFTER = 0
+# Probe: the goal of a preposition question ("what is next to the X?") is the cells within this
+# of the X (m) instead of STOP_RADIUS, so that what stands beside or above it is in view
+# (0: STOP_RADIUS).
+PREP_STOP_RADIUS = 0.0
+# A preposition question's answer is another object beside, on or above the X ("what is next
+# to the X?"): facing the X's centre leaves it out of the frame. With RELATE_FACE, such an
+# episode maps the other objects it sees (any object category but the X's) and at the goal faces
+# the midpoint of the X and the objects mapped within RELATE_RADIUS (m) of it, as the expert's
+# best view of such a question shows both.
+RELATE_FACE = False
+RELATE_RADIUS = 1.0
+
+
+def question_relation(program: list[dict]) -> str | None:
+    """The relation a preposition question asks about ("on", "next to", ...), else None."""
+    for op in program:
+        if op.get("op") == "relate":
+            return str(op["args"][0])
+    return None
 
 
 def question_category(program: list[dict]) -> str | None:
@@ -256,6 +275,7 @@ class _Map:
     target: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), np.float32))
     bumps: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), bool))
     lure: np.ndarray | None = None  # per cell, the largest room affinity mapped there
+    others: np.ndarray | None = None  # pixels of other objects mapped per cell (RELATE_FACE)
     weak: np.ndarray | None = None  # weak target pixels mapped per cell (FALLBACK_AFTER)
     seen: int = 0  # frames observed
     heading: int = 0  # at the spawn
@@ -341,10 +361,14 @@ class ModularAgent(Agent):
         self.perception = perception
         self.affinity = affinity
 
-    def start(self, tokens, first_prev=None, categories=None):
-        """``categories``: per episode, the semantic id of the object the question names."""
+    def start(self, tokens, first_prev=None, categories=None, relations=None):
+        """Per episode, the object the question names (``categories``, semantic ids).
+
+        ``relations``: per episode, whether the question asks what stands in a relation to it.
+        """
         super().start(tokens, first_prev)
         self.categories = list(categories)
+        self.relations = list(relations) if relations is not None else [False] * self.n
         self.maps: dict[int, _Map] = {}  # by episode, from its first observation
         self.pose: dict[int, tuple[float, float, int]] = {}
 
@@ -363,6 +387,8 @@ class ModularAgent(Agent):
             m.seen += 1
             unsure = weak[k] if FALLBACK_AFTER and weak is not None else None
             self._integrate(m, depth[k], mask[k], floor[k], right, up, x, y, hd, unsure)
+            if RELATE_FACE and self.relations[i]:
+                self._others(m, self.categories[i], depth[k], labels[k], right, x, y, hd)
             if LURE and self.affinity is not None and self.categories[i] >= 0:
                 self._lure(
                     m, self.affinity[self.categories[i]], depth[k], labels[k], right, x, y, hd
@@ -421,6 +447,19 @@ class ModularAgent(Agent):
         m.add(m.free, ai, aj, 5.0)
 
     @staticmethod
+    def _others(m: _Map, category: int, depth, cats, right, x, y, hd) -> None:
+        """Map where this frame shows objects of other categories than the question's."""
+        show = (cats >= FIRST_OBJECT) & (cats != category) & np.isfinite(depth)
+        show &= depth < MAX_RANGE
+        if not show.any():
+            return
+        if m.others is None:
+            m.others = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
+        yaw = hd * 2 * math.pi / N_HEADINGS
+        c, s = math.cos(yaw), math.sin(yaw)
+        m.add(m.others, *m.landing(x, y, c, s, depth[show].astype(np.float64), right[show]))
+
+    @staticmethod
     def _lure(m: _Map, affinity, depth, cats, right, x, y, hd) -> None:
         """Map where this frame shows categories that share rooms with the target."""
         counts = np.bincount(cats.ravel(), minlength=len(affinity))
@@ -460,13 +499,17 @@ class ModularAgent(Agent):
         tgt = target > 0
         local = _Local(m, win, x, y, hd, ai, aj, blocked, known)
         if target.sum() >= self.perception.min_pixels:
-            r = int(round(STOP_RADIUS / CELL))
+            radius = PREP_STOP_RADIUS if PREP_STOP_RADIUS and self.relations[i] else STOP_RADIUS
+            r = int(round(radius / CELL))
             goal = ndimage.binary_dilation(tgt, iterations=r) & ~blocked
             ti, tj = np.nonzero(tgt)
             near = np.hypot(ti - ai, tj - aj).min() * CELL <= STUCK_RADIUS
             if goal[ai, aj] or (near and m.stuck >= STUCK_BUMPS):
                 wts = target[ti, tj]
-                cx, cy = local.centre(np.average(ti, weights=wts), np.average(tj, weights=wts))
+                ci, cj = np.average(ti, weights=wts), np.average(tj, weights=wts)
+                if RELATE_FACE and self.relations[i] and m.others is not None:
+                    ci, cj = _between(ci, cj, tgt, m.others[win])
+                cx, cy = local.centre(ci, cj)
                 return self._face(math.atan2(cy - y, cx - x), hd)
             if goal.any():
                 step = local.toward(goal)
@@ -528,6 +571,17 @@ class ModularAgent(Agent):
         if abs(diff) <= FACE_TOLERANCE:
             return STOP
         return TURN_LEFT if diff > 0 else TURN_RIGHT
+
+
+def _between(ci: float, cj: float, tgt: np.ndarray, others: np.ndarray) -> tuple[float, float]:
+    """The midpoint of (ci, cj) and the other objects mapped within RELATE_RADIUS of ``tgt``."""
+    close = ndimage.binary_dilation(tgt, iterations=int(round(RELATE_RADIUS / CELL)))
+    close &= (others > 0) & ~tgt
+    if not close.any():
+        return ci, cj
+    oi, oj = np.nonzero(close)
+    w = others[oi, oj]
+    return 0.5 * (ci + np.average(oi, weights=w)), 0.5 * (cj + np.average(oj, weights=w))
 
 
 _NEIGHBOURS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
@@ -644,5 +698,6 @@ __all__ = [
     "TruePerception",
     "category_ids",
     "question_category",
+    "question_relation",
     "room_affinity",
 ]

@@ -1,0 +1,89 @@
+"""What a modular row's preposition episodes end up looking at, against the expert's best view.
+
+Usage (from the repository root, after `make demo` or `make test` made .venv):
+
+    .venv/bin/python bench/modular_prep.py --row Modular-True --houses 0:27
+    .venv/bin/python bench/modular_prep.py --set '{"RELATE_FACE": true}'
+
+For the preposition questions ("what is next to the X?") of the houses ``A:B`` of the sorted
+val split, from one spawn: the share of the last frame covered by the X and by the object the
+question asks about (the answer), for the agent's last pose and the expert's target pose,
+the accuracy when the answer object is in view (at least 0.5% of the frame) and when it is not,
+then the same per relation. ``--set`` patches constants of eqa.rollout.modular, as in
+bench/modular_val.py. One process, one core (houses 0:27: about 2 minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from eqa.models.checkpoint import SHIPPED
+from eqa.rollout import modular
+from eqa.rollout.episodes import HouseJob, RolloutWorker
+from eqa.sim.agent import N_HEADINGS
+
+IN_VIEW = 0.005  # share of the frame from which an object counts as in view
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of cnn.pt, vqa.pt, perception.pt")
+    ap.add_argument("--row", choices=modular.MODULAR_ROWS, default="Modular-True")
+    ap.add_argument("--houses", default="0:27", help="A:B, a slice of the sorted val houses")
+    ap.add_argument("--spawn", default="T10", choices=["T10", "T30", "T50"])
+    ap.add_argument("--set", default="{}", help="JSON of constants to patch")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    for k, v in json.loads(args.set).items():
+        if not hasattr(modular, k):
+            raise SystemExit(f"--set: eqa.rollout.modular has no constant {k!r}")
+        setattr(modular, k, v)
+    ckpt = Path(args.ckpt)
+    w = RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
+    ds = w.dataset
+    a, b = map(int, args.houses.split(":"))
+    rows, relations = [], []
+    for hid in sorted(ds["splits"]["val"])[a:b]:
+        qs = {q["id"]: q for q in ds["questions"].get(hid, []) if q["type"] == "preposition"}
+        if not qs:
+            continue
+        episodes = w.run_house(HouseJob(hid, list(qs), [args.spawn], [args.row]))[0]
+        for e in episodes:  # the worker's renderer still holds this house
+            q = qs[e.question]
+            t = q["target"]
+
+            def shares(pose, t=t):
+                f = w.renderer.render(pose[0], pose[1], pose[2] * 2 * math.pi / N_HEADINGS)
+                return [float((f.instance == t[k] + 1).mean()) for k in ("object", "also")]
+
+            right = int(np.argmax(e.scores)) == e.answer
+            rows.append([*shares(e.poses[-1]), *shares(t["pose"]), right])
+            relations.append(modular.question_relation(q["program"]))
+    r, rel = np.array(rows, float), np.array(relations)
+    print(f"{args.row} {args.spawn}, val houses {args.houses}, {args.set}: {len(r)} episodes")
+
+    def line(k) -> str:
+        seen = r[k, 1] >= IN_VIEW
+        return (f"accuracy {r[k, 4].mean():.2f}; X share {r[k, 0].mean():.3f} (expert "
+                f"{r[k, 2].mean():.3f}); answer object share {r[k, 1].mean():.3f} (expert "
+                f"{r[k, 3].mean():.3f}), in view {seen.mean():.2f} (expert "
+                f"{(r[k, 3] >= IN_VIEW).mean():.2f})")  # fmt: skip
+
+    everything = np.ones(len(r), bool)
+    print("  " + line(everything))
+    seen = r[:, 1] >= IN_VIEW
+    print(f"  accuracy with the answer object in view {r[seen, 4].mean():.2f} ({seen.sum()}), "
+          f"without {r[~seen, 4].mean():.2f} ({(~seen).sum()})")  # fmt: skip
+    for name in sorted(set(rel)):
+        print(f"  {name} ({(rel == name).sum()}): " + line(rel == name))
+
+
+if __name__ == "__main__":
+    main()
