@@ -333,8 +333,8 @@ class RolloutWorker:
                 ag.start(tokens, first, actions=plans)
             elif isinstance(ag, ModularAgent):
                 programs = [e.q["program"] for e in members]
-                ag.start(tokens, first, categories=category_ids(programs),
-                         relations=[question_relation(p) is not None for p in programs])  # fmt: skip
+                relations = [question_relation(p) is not None for p in programs]
+                ag.start(tokens, first, categories=category_ids(programs), relations=relations)
             else:
                 ag.start(tokens, first)
             for slot, e in enumerate(members):
