@@ -15,42 +15,29 @@ bench/modular_val.py. One process, one core (houses 0:27: about 2 minutes).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-from pathlib import Path
 
 import numpy as np
-import torch
 
-from eqa.models.checkpoint import SHIPPED
 from eqa.rollout import modular
-from eqa.rollout.episodes import HouseJob, RolloutWorker
+from eqa.rollout.episodes import HouseJob
 from eqa.sim.agent import N_HEADINGS
+from modular_common import parser, patch, val_houses, worker
 
 IN_VIEW = 0.005  # share of the frame from which an object counts as in view
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="data/eqa-v1")
-    ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of cnn.pt, vqa.pt, perception.pt")
-    ap.add_argument("--row", choices=modular.MODULAR_ROWS, default="Modular-True")
-    ap.add_argument("--houses", default="0:27", help="A:B, a slice of the sorted val houses")
+    ap = parser(__doc__, "0:27")
     ap.add_argument("--spawn", default="T10", choices=["T10", "T30", "T50"])
     ap.add_argument("--set", default="{}", help="JSON of constants to patch")
     args = ap.parse_args()
-    torch.set_num_threads(1)
-    for k, v in json.loads(args.set).items():
-        if not hasattr(modular, k):
-            raise SystemExit(f"--set: eqa.rollout.modular has no constant {k!r}")
-        setattr(modular, k, v)
-    ckpt = Path(args.ckpt)
-    w = RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
+    patch(json.loads(args.set))
+    w = worker(args)
     ds = w.dataset
-    a, b = map(int, args.houses.split(":"))
     rows, relations = [], []
-    for hid in sorted(ds["splits"]["val"])[a:b]:
+    for hid in val_houses(ds, args.houses):
         qs = {q["id"]: q for q in ds["questions"].get(hid, []) if q["type"] == "preposition"}
         if not qs:
             continue

@@ -22,18 +22,16 @@ Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 17 mi
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
 
-import torch
-
 from eqa.evaluate.nav import aggregate
 from eqa.house.catalog import SEMANTIC_ID
-from eqa.models.checkpoint import SHIPPED, load_perception
+from eqa.models.checkpoint import load_perception
 from eqa.rollout import modular
-from eqa.rollout.episodes import HouseJob, RolloutWorker
+from eqa.rollout.episodes import HouseJob
+from modular_common import parser, patch, val_houses, worker
 
 
 class _Hybrid:
@@ -68,11 +66,7 @@ class _Hybrid:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="data/eqa-v1")
-    ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of cnn.pt, vqa.pt, perception.pt")
-    ap.add_argument("--row", choices=modular.MODULAR_ROWS, default="Modular-True")
-    ap.add_argument("--houses", default="3:8", help="A:B, a slice of the sorted val houses")
+    ap = parser(__doc__, "3:8")
     ap.add_argument("--set", action="append", default=[], help="JSON of constants to patch")
     ap.add_argument("--confidence", type=float, nargs="*", default=[])
     ap.add_argument("--seg", help="a perception.pt whose segmentation Modular-CNN uses")
@@ -82,22 +76,14 @@ def main() -> None:
         " (bench/perception_detect.py --calibrate)",
     )
     args = ap.parse_args()
-    torch.set_num_threads(1)  # one core each: two runs side by side do not fight over both
-    ckpt = Path(args.ckpt)
-    w = RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
+    w = worker(args)
     ds = w.dataset
     types = {q["id"]: q["type"] for qs in ds["questions"].values() for q in qs}
-    a, b = map(int, args.houses.split(":"))
-    houses = sorted(ds["splits"]["val"])[a:b]
+    houses = val_houses(ds, args.houses)
     runs = [("set", json.loads(s)) for s in args.set or ["{}"]]
     runs += [("confidence", c) for c in args.confidence]
-    base = {k: getattr(modular, k) for kind, v in runs if kind == "set" for k in v}
     for kind, v in runs:
-        for k, val in base.items():
-            setattr(modular, k, val)
-        if kind == "set":
-            for k, val in v.items():
-                setattr(modular, k, val)
+        before = patch(v) if kind == "set" else {}
         w._perceptions.pop(args.row, None)
         if args.seg and args.row == "Modular-CNN":
             w._perceptions[args.row] = _Hybrid(w.perception(args.row), args.seg)
@@ -123,6 +109,7 @@ def main() -> None:
         for qtype, by_spawn in sorted(table["by_type"][args.row].items()):
             accs = " / ".join(f"{c['accuracy'] * 100:4.1f}" for c in by_spawn.values())
             print(f"    {qtype}: acc {accs}", flush=True)
+        patch(before)
 
 
 if __name__ == "__main__":

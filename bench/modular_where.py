@@ -14,42 +14,28 @@ eqa.rollout.modular, as in bench/modular_val.py. One process, one core.
 
 from __future__ import annotations
 
-import argparse
 import json
-from pathlib import Path
 
 import numpy as np
-import torch
 
 from eqa.evaluate.nav import episode_metrics
-from eqa.models.checkpoint import SHIPPED
-from eqa.rollout import modular
-from eqa.rollout.episodes import HouseJob, RolloutWorker
+from eqa.rollout.episodes import HouseJob
 from eqa.sim.agent import FORWARD
+from modular_common import parser, patch, val_houses, worker
 
 NEAR = 0.5  # metres from the target region that count as having come near
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="data/eqa-v1")
-    ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of cnn.pt, vqa.pt, perception.pt")
-    ap.add_argument("--row", choices=modular.MODULAR_ROWS, default="Modular-True")
-    ap.add_argument("--houses", default="0:27", help="A:B, a slice of the sorted val houses")
+    ap = parser(__doc__, "0:27")
     ap.add_argument("--spawn", default="T50", choices=["T10", "T30", "T50"])
     ap.add_argument("--set", default="{}", help="JSON of constants to patch")
     args = ap.parse_args()
-    torch.set_num_threads(1)
-    for k, v in json.loads(args.set).items():
-        if not hasattr(modular, k):
-            raise SystemExit(f"--set: eqa.rollout.modular has no constant {k!r}")
-        setattr(modular, k, v)
-    ckpt = Path(args.ckpt)
-    w = RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
+    patch(json.loads(args.set))
+    w = worker(args)
     ds = w.dataset
-    a, b = map(int, args.houses.split(":"))
     rows = []
-    for hid in sorted(ds["splits"]["val"])[a:b]:
+    for hid in val_houses(ds, args.houses):
         qs = [q["id"] for q in ds["questions"].get(hid, [])]
         for e in w.run_house(HouseJob(hid, qs, [args.spawn], [args.row]))[0]:
             d = np.asarray(e.distances, float)

@@ -1,0 +1,52 @@
+"""What the bench/modular_*.py scripts share: their options, the constants they patch, the worker.
+
+Imported by the scripts beside it (``python bench/X.py`` puts this folder on ``sys.path``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+
+from eqa.models.checkpoint import SHIPPED
+from eqa.rollout import modular
+from eqa.rollout.episodes import RolloutWorker
+
+
+def parser(doc: str, houses: str) -> argparse.ArgumentParser:
+    """Options --data, --ckpt, --row and --houses (default ``houses``), described by ``doc``."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of cnn.pt, vqa.pt, perception.pt")
+    ap.add_argument("--row", choices=modular.MODULAR_ROWS, default="Modular-True")
+    ap.add_argument("--houses", default=houses, help="A:B, a slice of the sorted val houses")
+    return ap
+
+
+def patch(settings: dict) -> dict:
+    """Set constants of eqa.rollout.modular (a ``--set`` JSON object); their values before.
+
+    An unknown name ends the script before anything is set.
+    """
+    unknown = [k for k in settings if not hasattr(modular, k)]
+    if unknown:
+        raise SystemExit(f"--set: eqa.rollout.modular has no constant {unknown[0]!r}")
+    before = {k: getattr(modular, k) for k in settings}
+    for k, v in settings.items():
+        setattr(modular, k, v)
+    return before
+
+
+def worker(args: argparse.Namespace) -> RolloutWorker:
+    """One rollout worker on ``args.data`` with ``args.ckpt``'s networks, on one core."""
+    torch.set_num_threads(1)  # one core each: two runs side by side do not fight over both
+    ckpt = Path(args.ckpt)
+    return RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
+
+
+def val_houses(dataset: dict, spec: str) -> list[str]:
+    """The houses ``A:B`` of the sorted val split."""
+    a, b = map(int, spec.split(":"))
+    return sorted(dataset["splits"]["val"])[a:b]
