@@ -102,15 +102,17 @@ FALLBACK_CONFIDENCE = 0.2
 # 4.24 m, at T-10 0.72 -> 0.81 m: within noise (README "What we tried" item 5).
 FAR_WEIGHT = 0.0
 FAR_AFTER = 0
-# Probe: the goal of a preposition question ("what is next to the X?") is the cells within this
-# of the X (m) instead of STOP_RADIUS, so that what stands beside or above it is in view
-# (0: STOP_RADIUS).
+# Measured, off: the goal of a preposition question ("what is next to the X?") is the cells
+# within this of the X (m) instead of STOP_RADIUS, so that what stands beside or above it is in
+# view (0: STOP_RADIUS). Val houses 0-26, Modular-True, preposition accuracy 37.8 / 31.1 / 23.0%
+# at 0.5 m; 1.0 m 29.7 / 32.4 / 23.0%, 1.5 m 24.3 / 27.0 / 25.7% (README "What we tried" item 5).
 PREP_STOP_RADIUS = 0.0
 # A preposition question's answer is another object beside, on or above the X ("what is next
 # to the X?"): facing the X's centre leaves it out of the frame. With RELATE_FACE, such an
 # episode maps the other objects it sees (any object category but the X's) and at the goal faces
 # the midpoint of the X and the objects mapped within RELATE_RADIUS (m) of it, as the expert's
-# best view of such a question shows both.
+# best view of such a question shows both. Measured, off: same houses, the answer object in view
+# at T-10 54 -> 64%, preposition accuracy 37.8 / 31.1 / 27.0% (bench/modular_prep.py).
 RELATE_FACE = False
 RELATE_RADIUS = 1.0
 
