@@ -30,7 +30,6 @@ import sys
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from typing import Any, Generic, NoReturn, TypeVar
 
@@ -197,6 +196,17 @@ class RemoteTraceback(Exception):
         return "\n\n" + str(self.args[0])
 
 
+def _result(answer: tuple) -> Any:
+    """A job's result from its answer (ok, result or exception, traceback); a failure raises.
+
+    Both backends keep answers so until the results before them have been handed out.
+    """
+    ok, value, tb = answer
+    if not ok:
+        raise value from (RemoteTraceback(tb) if tb is not None else None)
+    return value
+
+
 class _Processes:
     """``n`` spawned processes, each with its own worker and its own pipe to the parent.
 
@@ -258,11 +268,9 @@ class _Processes:
                 self.busy.discard(w)
                 idle.append(w)
             while first in done:
-                ok, value, tb = done.pop(first)
+                answer = done.pop(first)
                 first += 1
-                if not ok:
-                    raise value from RemoteTraceback(tb)
-                yield value
+                yield _result(answer)
 
     def _receive(self, w: int, k: int | None) -> tuple:
         """Worker ``w``'s answer: (True, result, None) or (False, exception, traceback)."""
@@ -390,13 +398,6 @@ class _RayWorker:
         return method(self.worker, job)
 
 
-@dataclass(frozen=True)
-class _Raised:
-    """A job's exception, kept until the results before it have been handed out."""
-
-    error: BaseException
-
-
 class _RayActors:
     """``n`` actors spread over the cluster's nodes; jobs go to whichever actor is free."""
 
@@ -415,7 +416,7 @@ class _RayActors:
         queue = deque(range(len(jobs)))
         idle = list(self.actors)
         running: dict[Any, tuple[Any, int]] = {}  # result ref -> (actor, job index)
-        done: dict[int, Any] = {}
+        done: dict[int, tuple] = {}  # job index -> (ok, result or exception, None)
         retries = [0] * len(jobs)
         first = 0  # the next result to hand out
         while first < len(jobs):
@@ -427,10 +428,10 @@ class _RayActors:
             (ref,), _ = ray.wait(list(running), num_returns=1)
             a, k = running.pop(ref)
             try:
-                done[k] = ray.get(ref)
+                done[k] = (True, ray.get(ref), None)
                 idle.append(a)
             except RayTaskError as e:  # the job itself raised: in its turn, as the local pool
-                done[k] = _Raised(e.cause if isinstance(e.cause, BaseException) else e)
+                done[k] = (False, e.cause if isinstance(e.cause, BaseException) else e, None)
                 idle.append(a)
             except RayActorError:  # its node died (or the process was killed): run it elsewhere
                 self.actors.remove(a)
@@ -443,11 +444,9 @@ class _RayActors:
                     raise RuntimeError(f"job {k} lost its Ray worker {retries[k]} times") from None
                 queue.appendleft(k)
             while first in done:
-                value = done.pop(first)
+                answer = done.pop(first)
                 first += 1
-                if isinstance(value, _Raised):
-                    raise value.error from None
-                yield value
+                yield _result(answer)
 
     def close(self) -> None:
         """End the actors (their processes, renderers included)."""
