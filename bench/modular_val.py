@@ -9,13 +9,13 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
     .venv/bin/python bench/modular_val.py --row Modular-CNN --houses 3:8 --thresholds thr.json
 
 Each ``--set`` patches constants of eqa.rollout.modular for one run; each ``--confidence`` is a
-run of Modular-CNN at that target probability (for the categories without a threshold of
-their own); ``--seg`` makes Modular-CNN take its
-segmentation from another perception network and its depth from ``--ckpt``'s;
-``--thresholds`` gives Modular-CNN per-category target thresholds (a JSON file of category
-names, from ``bench/perception_detect.py --calibrate``). Prints accuracy,
-d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted val split, answered by the
-shipped VQA, then the accuracy per question type. One process, one
+run of Modular-CNN at that target probability (for the categories without a threshold of their
+own); ``--seg`` makes Modular-CNN take its segmentation from another perception network and its
+depth from ``--ckpt``'s; ``--thresholds`` gives Modular-CNN per-category target thresholds (a
+JSON file of category names, from ``bench/perception_detect.py --calibrate``); ``--nav-vqa`` (a
+``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same episodes once more, answered by that
+answerer. Prints accuracy, d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted
+val split, answered by the shipped VQA, then the accuracy per question type. One process, one
 core (two runs side by side do not slow each other): about 90 s per run of 5 houses for
 Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 17 minutes).
 """
@@ -26,9 +26,14 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
+import torch
+
 from eqa.evaluate.nav import aggregate
 from eqa.house.catalog import SEMANTIC_ID
-from eqa.models.checkpoint import load_perception
+from eqa.models.checkpoint import load_answerer, load_perception
+from eqa.models.cnn import Encoder
+from eqa.models.vqa import predict_answers
 from eqa.rollout import modular
 from eqa.rollout.episodes import HouseJob
 from modular_common import parser, patch, val_houses, worker
@@ -75,9 +80,12 @@ def main() -> None:
         help="JSON {category: probability}: Modular-CNN's per-category target thresholds"
         " (bench/perception_detect.py --calibrate)",
     )
+    ap.add_argument("--nav-vqa", help="a vqa-nav.pt: the same episodes answered by it too")
     args = ap.parse_args()
     w = worker(args)
     ds = w.dataset
+    dim = Encoder.feature_dim(w.size)
+    nav = load_answerer(args.nav_vqa, ds, dim, kind="vqa-nav")[0] if args.nav_vqa else None
     types = {q["id"]: q["type"] for qs in ds["questions"].values() for q in qs}
     houses = val_houses(ds, args.houses)
     runs = [("set", json.loads(s)) for s in args.set or ["{}"]]
@@ -97,19 +105,33 @@ def main() -> None:
         t0, eps = time.perf_counter(), []
         for hid in houses:
             qs = [q["id"] for q in ds["questions"].get(hid, [])]
-            eps += w.run_house(HouseJob(hid, qs, ["T10", "T30", "T50"], [args.row]))[0]
-        table = aggregate(eps, types)
-        cells = table["rows"][args.row]
-        line = "  ".join(
-            f"{sp}: acc {c['accuracy'] * 100:4.1f} dT {c['d_T']:.2f} stop {c['stop'] * 100:3.0f}"
-            f" vis {c['visible'] * 100:3.0f}"
-            for sp, c in cells.items()
-        )
-        print(f"{kind} {json.dumps(v)} ({time.perf_counter() - t0:.0f} s)  {line}", flush=True)
-        for qtype, by_spawn in sorted(table["by_type"][args.row].items()):
-            accs = " / ".join(f"{c['accuracy'] * 100:4.1f}" for c in by_spawn.values())
-            print(f"    {qtype}: acc {accs}", flush=True)
+            job = HouseJob(hid, qs, ["T10", "T30", "T50"], [args.row], record=nav is not None)
+            eps += w.run_house(job)[0]
+        label = f"{kind} {json.dumps(v)} ({time.perf_counter() - t0:.0f} s)"
+        report(label, aggregate(eps, types), args.row)
+        if nav is not None:
+            tokens = torch.tensor(np.array([e.record["tokens"] for e in eps]))
+            frames = torch.from_numpy(np.stack([e.record["answer_frames"] for e in eps])).float()
+            with torch.no_grad():
+                scores = predict_answers(nav, tokens, frames)
+            for e, sc in zip(eps, scores, strict=True):
+                e.scores = sc
+            report(f"  answered by {args.nav_vqa}", aggregate(eps, types), args.row)
         patch(before)
+
+
+def report(label: str, table: dict, row: str) -> None:
+    """One line of accuracy, d_T, %stop and %vis per spawn, then accuracy per question type."""
+    cells = table["rows"][row]
+    line = "  ".join(
+        f"{sp}: acc {c['accuracy'] * 100:4.1f} dT {c['d_T']:.2f} stop {c['stop'] * 100:3.0f}"
+        f" vis {c['visible'] * 100:3.0f}"
+        for sp, c in cells.items()
+    )
+    print(f"{label}  {line}", flush=True)
+    for qtype, by_spawn in sorted(table["by_type"][row].items()):
+        accs = " / ".join(f"{c['accuracy'] * 100:4.1f}" for c in by_spawn.values())
+        print(f"    {qtype}: acc {accs}", flush=True)
 
 
 if __name__ == "__main__":

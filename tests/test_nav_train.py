@@ -105,6 +105,24 @@ def test_eval_nav_names_missing_checkpoints(tiny, tiny_run, tmp_path):
     assert "nav_pacman.pt" in r.output and "eqa train nav" in r.output
 
 
+def test_vqa_nav_learns_from_the_modular_navigators_frames(tiny, tiny_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    base = ["train", "vqa-nav", "--data", str(tiny), "--run", str(run), "--preset", "tiny",
+            "--workers", "1", "--json"]  # fmt: skip
+    # Modular-CNN's frames need its perception network in the run: refused before any rollout.
+    r = runner.invoke(app, [*base, "--navigators", "Modular-CNN,Forward-only"])
+    assert r.exit_code != 0
+    assert "perception.pt" in r.output and "eqa train perception" in r.output
+    assert not (run / "vqa-nav.pt").exists()
+    r = runner.invoke(app, [*base, "--navigators", "Modular-True, Forward-only"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    assert m["train_episodes"] > 0 and m["val_accuracy"] >= m["val_accuracy_before"]
+    ck = load_checkpoint(run / "vqa-nav.pt")
+    assert list(ck["config"]["vqa_nav"]["navigators"]) == ["Modular-True", "Forward-only"]
+
+
 def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path):
     out = tmp_path / "results"
     args = ["reproduce", "--preset", "tiny", "--data", str(tiny), "--out", str(out), "--json"]

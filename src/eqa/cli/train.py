@@ -281,6 +281,12 @@ def vqa_nav(
     preset: str = choice("cpu", "--preset", train_presets, "tiny, cpu or paper."),
     seed: int = typer.Option(0, "--seed", min=0),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Override the preset."),
+    navigators: str | None = typer.Option(
+        None,
+        "--navigators",
+        help="Whose frames, comma-separated (nav_NAME.pt in the run, Forward-only, Random, "
+        "Modular-CNN, Modular-True); default: the preset's.",
+    ),
     workers: int | None = typer.Option(
         None, "--workers", min=1, help="Rollout processes (one per core)."
     ),
@@ -291,8 +297,11 @@ def vqa_nav(
     from eqa.train.common import make_config
     from eqa.train.vqa_nav import VQANavConfig, train_vqa_nav
 
+    whose = tuple(n.strip() for n in navigators.split(",")) if navigators else None
     _train(
-        lambda: make_config(VQANavConfig, preset, "vqa-nav", seed=seed, epochs=epochs),
+        lambda: make_config(
+            VQANavConfig, preset, "vqa-nav", seed=seed, epochs=epochs, navigators=whose
+        ),
         lambda cfg: train_vqa_nav(cfg, data, run, workers=workers, progress=progress_bar),
         as_json,
         lambda m: (

@@ -32,6 +32,7 @@ from eqa.models.vqa import predict_answers
 from eqa.parallel import WorkerPool
 from eqa.progress import silent
 from eqa.rollout.episodes import HouseJob, RolloutWorker, run_pool
+from eqa.rollout.modular import MODULAR_ROWS, PERCEPTION_CKPT
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 
 SPAWNS = ("T10", "T30", "T50")
@@ -51,7 +52,8 @@ class VQANavConfig:
     epochs: int
     """Passes over the navigators' episodes."""
     navigators: tuple[str, ...] = ("lstm-q-dagger", "pacman-rl", "Forward-only")
-    """Whose frames: checkpoint names in the run (nav_NAME.pt) or baselines (Forward-only)."""
+    """Whose frames: checkpoint names in the run (nav_NAME.pt), baselines (Forward-only) or
+    modular rows (Modular-CNN, which needs the run's perception.pt; Modular-True)."""
     batch: int = 64
     """Episodes (and as many expert frame stacks) per step."""
     lr: float = 1e-4
@@ -97,7 +99,9 @@ def train_vqa_nav(
     require_in_run(run_dir, ("cnn.pt", "eqa train cnn"), ("vqa.pt", "eqa train vqa"))
     navs = {}
     for name in cfg.navigators:
-        if name in BASELINE_ROWS:
+        if name == "Modular-CNN":
+            require_in_run(run_dir, (PERCEPTION_CKPT, "eqa train perception"))
+        if name in BASELINE_ROWS or name in MODULAR_ROWS:
             continue
         path = run_dir / f"nav_{name}.pt"
         if not path.exists():
