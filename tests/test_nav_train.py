@@ -139,6 +139,8 @@ def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path):
     assert "stage cnn: done already" in r.output and "stage rl: done already" in r.output
     assert "stage ppo: done already" in r.output
     assert "stage perception: done already" in r.output
+    assert "stage vqa-nav: done already" in r.output
+    assert load_checkpoint(out / "run" / "vqa-nav.pt")["kind"] == "vqa-nav"
 
 
 def test_humannav_row_reads_recorded_demonstrations(tiny, tiny_run, tmp_path):

@@ -3,7 +3,9 @@
 Stages, each skipped when its output exists (and each resumable inside, from its own
 checkpoints): dataset -> CNN pretraining -> the modular navigator's perception network -> VQA
 and blind answerers -> the five imitation navigators -> PACMAN RL fine-tuning -> DAgger on
-LSTM+Q -> PPO on LSTM+Q -> the table on the test split. The
+LSTM+Q -> PPO on LSTM+Q -> the answerer for navigators' frames (``vqa-nav.pt``, which
+``eqa eval nav --ckpt OUT/run --nav-answerer`` answers with) -> the table on the test split (the
+paper's protocol: one VQA answers every row). The
 results folder holds ``data/`` (unless ``--data`` points elsewhere), ``run/`` (checkpoints,
 TensorBoard logs), ``configs.json`` (every stage's config) and ``table.md`` / ``table.json``.
 """
@@ -44,6 +46,7 @@ def reproduce(
     from eqa.train.ppo import PPOConfig, train_ppo
     from eqa.train.rl import RLConfig, train_rl
     from eqa.train.vqa import VQAConfig, train_vqa
+    from eqa.train.vqa_nav import VQANavConfig, train_vqa_nav
 
     if preset not in DATASET_PRESET:
         raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(DATASET_PRESET)}")
@@ -98,6 +101,10 @@ def reproduce(
     configs["ppo"] = asdict(pcfg)
     stage("ppo", (run / "nav_lstm-q-ppo.pt").exists(),
           lambda: train_ppo(pcfg, data, run, progress=bar))  # fmt: skip
+    vncfg = make_config(VQANavConfig, preset, "vqa-nav", seed=seed)
+    configs["vqa-nav"] = asdict(vncfg)
+    stage("vqa-nav", (run / "vqa-nav.pt").exists(),
+          lambda: train_vqa_nav(vncfg, data, run, progress=bar))  # fmt: skip
     atomic_write_text(out / "configs.json", json.dumps(configs, indent=1))
     result: dict[str, Any] = {}
 

@@ -61,6 +61,10 @@ class VQANavConfig:
     seed: int = 0
     """Seed of question sampling and batch order."""
 
+    def __post_init__(self):
+        # A preset's TOML gives a list; the same run from the command line gives a tuple.
+        object.__setattr__(self, "navigators", tuple(self.navigators))
+
 
 def rollout_jobs(dataset: DatasetRecord, split: str, n: int, rows: list[str], rng) -> list:
     """House jobs for ``n`` questions of ``split`` drawn at random, every spawn, every row."""
