@@ -115,6 +115,9 @@ def test_vqa_nav_learns_from_the_modular_navigators_frames(tiny, tiny_run, tmp_p
     assert r.exit_code != 0
     assert "perception.pt" in r.output and "eqa train perception" in r.output
     assert not (run / "vqa-nav.pt").exists()
+    # A name that is neither a checkpoint in the run nor a row says what may be named.
+    r = runner.invoke(app, [*base, "--navigators", "Modular-true"])
+    assert r.exit_code != 0 and "nav_Modular-true.pt" in r.output and "Modular-True" in r.output
     r = runner.invoke(app, [*base, "--navigators", "Modular-True, Forward-only"])
     assert r.exit_code == 0, r.output
     m = json.loads(r.stdout)

@@ -111,7 +111,8 @@ def train_vqa_nav(
         if not path.exists():
             raise FileNotFoundError(
                 f"{path}: missing; train that navigator first or leave {name!r} out of "
-                "the preset's navigators"
+                "--navigators (a checkpoint name such as lstm-q-ppo, or one of "
+                f"{', '.join(BASELINE_ROWS + MODULAR_ROWS)})"
             )
         navs[name] = str(path)
     feats, ids, enc_key = question_features(data_dir, dataset, run_dir / "cnn.pt", progress)
