@@ -26,7 +26,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from eqa.evaluate.nav import aggregate
@@ -36,6 +35,7 @@ from eqa.models.cnn import Encoder
 from eqa.models.vqa import predict_answers
 from eqa.rollout import modular
 from eqa.rollout.episodes import HouseJob
+from eqa.train.vqa_nav import stack_episodes
 from modular_common import parser, patch, val_houses, worker
 
 
@@ -110,10 +110,9 @@ def main() -> None:
         label = f"{kind} {json.dumps(v)} ({time.perf_counter() - t0:.0f} s)"
         report(label, aggregate(eps, types), args.row)
         if nav is not None:
-            tokens = torch.tensor(np.array([e.record["tokens"] for e in eps]))
-            frames = torch.from_numpy(np.stack([e.record["answer_frames"] for e in eps])).float()
+            stacks = stack_episodes(eps)
             with torch.no_grad():
-                scores = predict_answers(nav, tokens, frames)
+                scores = predict_answers(nav, stacks["tokens"], stacks["frames"])
             for e, sc in zip(eps, scores, strict=True):
                 e.scores = sc
             report(f"  answered by {args.nav_vqa}", aggregate(eps, types), args.row)

@@ -29,8 +29,13 @@ def train_preset(preset: str, stage: str) -> dict[str, Any]:
 
 
 def make_config(cls, preset: str, stage: str, **overrides):
-    """A config dataclass from a preset, with non-None ``overrides`` applied."""
-    values = {"preset": preset, **train_preset(preset, stage)}
+    """A config dataclass from a preset, with non-None ``overrides`` applied.
+
+    A TOML list becomes a tuple, as the same setting given on the command line is.
+    """
+    preset_values = train_preset(preset, stage)
+    values = {"preset": preset}
+    values.update({k: tuple(v) if isinstance(v, list) else v for k, v in preset_values.items()})
     names = {f.name for f in fields(cls)}
     values.update({k: v for k, v in overrides.items() if v is not None and k in names})
     return cls(**values)

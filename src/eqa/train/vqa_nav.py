@@ -61,10 +61,6 @@ class VQANavConfig:
     seed: int = 0
     """Seed of question sampling and batch order."""
 
-    def __post_init__(self):
-        # A preset's TOML gives a list; the same run from the command line gives a tuple.
-        object.__setattr__(self, "navigators", tuple(self.navigators))
-
 
 def rollout_jobs(dataset: DatasetRecord, split: str, n: int, rows: list[str], rng) -> list:
     """House jobs for ``n`` questions of ``split`` drawn at random, every spawn, every row."""
@@ -78,12 +74,16 @@ def rollout_jobs(dataset: DatasetRecord, split: str, n: int, rows: list[str], rn
 
 def episode_stacks(pool: WorkerPool, jobs: list, dataset: DatasetRecord) -> dict:
     """Tokens, answers and answer frames (N, 5, D) of every episode of ``jobs``."""
+    return stack_episodes([e for eps, _ in pool.imap(RolloutWorker.run_house, jobs) for e in eps])
+
+
+def stack_episodes(episodes: list) -> dict:
+    """Tokens, answers and answer frames (N, 5, D) of recorded episodes (``HouseJob.record``)."""
     tokens, answers, frames = [], [], []
-    for eps, _ in pool.imap(RolloutWorker.run_house, jobs):
-        for e in eps:
-            tokens.append(torch.as_tensor(e.record["tokens"]))
-            answers.append(e.answer)
-            frames.append(torch.from_numpy(e.record["answer_frames"]))
+    for e in episodes:
+        tokens.append(torch.as_tensor(e.record["tokens"]))
+        answers.append(e.answer)
+        frames.append(torch.from_numpy(e.record["answer_frames"]))
     if not frames:
         raise ValueError("no navigation episodes to learn from; the split has no questions")
     return {
