@@ -72,7 +72,7 @@ def rollout_jobs(dataset: DatasetRecord, split: str, n: int, rows: list[str], rn
     return [HouseJob(h, ids, list(SPAWNS), rows, record=True) for h, ids in by_house.items()]
 
 
-def episode_stacks(pool: WorkerPool, jobs: list, dataset: DatasetRecord) -> dict:
+def episode_stacks(pool: WorkerPool, jobs: list) -> dict:
     """Tokens, answers and answer frames (N, 5, D) of every episode of ``jobs``."""
     return stack_episodes([e for eps, _ in pool.imap(RolloutWorker.run_house, jobs) for e in eps])
 
@@ -126,13 +126,9 @@ def train_vqa_nav(
     t0 = time.perf_counter()
     with run_pool(run_dir, data_dir, navs, workers=workers) as pool:
         with (progress or silent)("navigators' episodes", 2) as adv:
-            train = episode_stacks(
-                pool, rollout_jobs(dataset, "train", cfg.questions, rows, rng), dataset
-            )
+            train = episode_stacks(pool, rollout_jobs(dataset, "train", cfg.questions, rows, rng))
             adv(1)
-            val = episode_stacks(
-                pool, rollout_jobs(dataset, "val", cfg.val_questions, rows, rng), dataset
-            )
+            val = episode_stacks(pool, rollout_jobs(dataset, "val", cfg.val_questions, rows, rng))
             adv(1)
     rollout_s = time.perf_counter() - t0
 
