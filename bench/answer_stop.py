@@ -5,14 +5,15 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
     .venv/bin/python bench/answer_stop.py --row Modular-CNN --houses 0:27 --save /tmp/as.pkl
     .venv/bin/python bench/answer_stop.py --load /tmp/as.pkl --after 0 40 --confidence 0.7 0.8
 
-Runs a modular row on the houses ``A:B`` of the sorted val split (T-10 / T-30 / T-50), then
-answers every prefix of every episode: "had the agent stopped after t actions", from that
-prefix's last 5 frames (expert frames before the spawn fill in, as in the runner), with the
-paper's VQA and with ``--nav-vqa``. A rule "stop at the first t >= AFTER where the answerer's
-top probability reaches CONFIDENCE, else where the navigator ended" changes nothing before its
-stop, so its accuracy, d_T and %stop are exact without new rollouts. ``--save`` keeps the
-answers per prefix; ``--load`` evaluates rules on them. Prints one line per rule and answerer,
-and the share of episodes that some prefix answers right (an upper bound no rule reaches).
+Runs a modular row (or Forward-only, for comparison) on the houses ``A:B`` of the sorted val
+split (T-10 / T-30 / T-50), then answers every prefix of every episode ("had the agent stopped
+after t actions") from that prefix's last 5 frames (expert frames before the spawn fill in, as
+in the runner), with the paper's VQA and with ``--nav-vqa``. A rule "stop at the first t >=
+AFTER where the answerer's top probability reaches CONFIDENCE, else where the navigator ended"
+changes nothing before its stop, so its accuracy, d_T and %stop are exact without new
+rollouts. ``--save`` keeps the answers per prefix; ``--load`` evaluates rules on them. Prints
+one line per rule and answerer, and the share of episodes that some prefix answers right (an
+upper bound no rule reaches; a guess that changes along the episode lifts it too).
 One process, one core.
 """
 
@@ -30,6 +31,7 @@ from eqa.models.cnn import Encoder
 from eqa.models.nav import N_FRAMES
 from eqa.questions.vocab import question_tokens
 from eqa.rollout.episodes import FeatureCache, HouseJob
+from eqa.rollout.modular import MODULAR_ROWS
 from modular_common import parser, val_houses, worker
 
 SPAWNS = ("T10", "T30", "T50")
@@ -100,7 +102,7 @@ def report(label: str, cells: dict) -> None:
 
 
 def main() -> None:
-    ap = parser(__doc__, "0:27")
+    ap = parser(__doc__, "0:27", rows=(*MODULAR_ROWS, "Forward-only"))
     ap.add_argument("--nav-vqa", default="src/eqa/checkpoints/cpu/vqa-nav.pt")
     ap.add_argument("--save", help="keep the per-prefix answers in this pickle")
     ap.add_argument("--load", help="evaluate rules on a --save pickle instead of running")

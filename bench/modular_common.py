@@ -15,12 +15,12 @@ from eqa.rollout import modular
 from eqa.rollout.episodes import RolloutWorker
 
 
-def parser(doc: str, houses: str) -> argparse.ArgumentParser:
-    """Options --data, --ckpt, --row and --houses (default ``houses``), described by ``doc``."""
+def parser(doc: str, houses: str, rows: tuple = modular.MODULAR_ROWS) -> argparse.ArgumentParser:
+    """Options --data, --ckpt, --row (one of ``rows``) and --houses (default ``houses``)."""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--data", default="data/eqa-v1")
     ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of cnn.pt, vqa.pt, perception.pt")
-    ap.add_argument("--row", choices=modular.MODULAR_ROWS, default="Modular-True")
+    ap.add_argument("--row", choices=rows, default="Modular-True")
     ap.add_argument("--houses", default=houses, help="A:B, a slice of the sorted val houses")
     return ap
 
