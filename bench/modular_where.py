@@ -9,7 +9,8 @@ For the houses ``A:B`` of the sorted val split, prints per episode means: accura
 actions and how many were forward moves, whether the agent ever entered the target's room or
 came within the target margin (0.5 m, the region the answerer's best views are from) and when,
 and how the episodes that never came near ended. ``--set`` patches constants of
-eqa.rollout.modular, as in bench/modular_val.py. One process, one core.
+eqa.rollout.modular, as in bench/modular_val.py; ``--max-actions`` changes the budget (out of
+the benchmark's protocol: how many actions the agent would need). One process, one core.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import json
 import numpy as np
 
 from eqa.evaluate.nav import episode_metrics
+from eqa.params import AGENT
 from eqa.rollout.episodes import HouseJob
 from eqa.sim.agent import FORWARD
 from modular_common import parser, patch, val_houses, worker
@@ -30,6 +32,10 @@ def main() -> None:
     ap = parser(__doc__, "0:27")
     ap.add_argument("--spawn", default="T50", choices=["T10", "T30", "T50"])
     ap.add_argument("--set", default="{}", help="JSON of constants to patch")
+    ap.add_argument(
+        "--max-actions", type=int, default=AGENT.max_actions,
+        help="the episode's action budget (the benchmark's is 100; more asks how far it is)",
+    )  # fmt: skip
     args = ap.parse_args()
     patch(json.loads(args.set))
     w = worker(args)
@@ -37,7 +43,8 @@ def main() -> None:
     rows = []
     for hid in val_houses(ds, args.houses):
         qs = [q["id"] for q in ds["questions"].get(hid, [])]
-        for e in w.run_house(HouseJob(hid, qs, [args.spawn], [args.row]))[0]:
+        job = HouseJob(hid, qs, [args.spawn], [args.row], max_actions=args.max_actions)
+        for e in w.run_house(job)[0]:
             d = np.asarray(e.distances, float)
             room = [k for k, r in enumerate(e.rooms) if r == e.target_room]
             near = np.nonzero(d <= NEAR)[0]
@@ -47,7 +54,8 @@ def main() -> None:
                          room[0] if room else -1, near[0] if len(near) else -1))  # fmt: skip
     acc, stop, n, fwd, room, near = np.array(rows, float).T
     never = near < 0
-    print(f"{args.row} {args.spawn}, val houses {args.houses}, {args.set}: {len(rows)} episodes")
+    print(f"{args.row} {args.spawn}, val houses {args.houses}, {args.set}, "
+          f"{args.max_actions} actions: {len(rows)} episodes")  # fmt: skip
     print(f"  accuracy {acc.mean():.3f}, stop {stop.mean():.2f}, actions {n.mean():.0f} "
           f"({fwd.mean():.0f} forward)")  # fmt: skip
     print(f"  ever in the target's room {np.mean(room >= 0):.2f} (first at action "
