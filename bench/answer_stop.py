@@ -29,6 +29,7 @@ import torch
 from eqa.models.checkpoint import load_answerer
 from eqa.models.cnn import Encoder
 from eqa.models.nav import N_FRAMES
+from eqa.params import AGENT
 from eqa.questions.vocab import question_tokens
 from eqa.rollout.episodes import FeatureCache, HouseJob
 from eqa.rollout.modular import MODULAR_ROWS
@@ -83,7 +84,8 @@ def evaluate(episodes: list[dict], answerer: str, confidence: float, after: int)
         p = e["probs"][answerer].astype(np.float32)
         end, stopped = e["own"], e["stopped"]
         top = p.max(1)
-        for t in range(max(1, after), e["own"] + 1):
+        # Stopping at prefix t takes t actions (t - 1 moves, then the stop): at most the budget.
+        for t in range(max(1, after), min(e["own"], AGENT.max_actions) + 1):
             if top[t - 1] >= confidence:
                 if t < e["own"] or not stopped:
                     end, stopped = t, True
