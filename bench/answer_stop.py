@@ -31,7 +31,7 @@ from eqa.models.cnn import Encoder
 from eqa.models.nav import N_FRAMES
 from eqa.params import AGENT
 from eqa.questions.vocab import question_tokens
-from eqa.rollout.episodes import FeatureCache, HouseJob
+from eqa.rollout.episodes import FeatureCache, HouseJob, answer_poses, spawn_index
 from eqa.rollout.modular import MODULAR_ROWS
 from modular_common import parser, val_houses, worker
 
@@ -52,12 +52,9 @@ def record(args) -> list[dict]:
         feats = FeatureCache(w.renderer, w.encoder)  # the runner left this house's mesh loaded
         for e in eps:
             q = by_id[e.question]
-            start = q["expert"]["spawns"][e.spawn]
-            before = q["expert"]["poses"][max(0, start - N_FRAMES) : start]
-            windows = []
-            for t in range(1, len(e.poses) + 1):  # the poses seen had it stopped there
-                fr = (before + e.poses[:t])[-N_FRAMES:]
-                windows.append([fr[0]] * (N_FRAMES - len(fr)) + fr)
+            start = spawn_index(q, e.spawn)
+            # Per prefix t, the poses the answerer would see had the agent stopped there.
+            windows = [answer_poses(q, start, e.poses[:t]) for t in range(1, len(e.poses) + 1)]
             f = feats([p for fr in windows for p in fr]).reshape(len(windows), N_FRAMES, -1)
             tok = torch.from_numpy(question_tokens([q["question"]] * len(windows), qv))
             with torch.no_grad():

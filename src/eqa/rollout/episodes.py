@@ -141,6 +141,16 @@ def spawn_index(q: QuestionRecord, spawn) -> int | None:
     return start if start >= 0 else None
 
 
+def answer_poses(q: QuestionRecord, start: int, seen: list) -> list:
+    """The 5 poses whose frames the answerer sees after an agent saw ``seen`` from ``start``.
+
+    The last 5 of the expert poses before the spawn followed by ``seen``; fewer than 5 are
+    padded with the first.
+    """
+    frames = (q["expert"]["poses"][max(0, start - N_FRAMES) : start] + list(seen))[-N_FRAMES:]
+    return [frames[0]] * (N_FRAMES - len(frames)) + frames
+
+
 def goal_center(house: House, q: QuestionRecord) -> tuple[float, float]:
     """The centre of the question's object (its room's for a room question)."""
     t = q["target"]
@@ -424,12 +434,7 @@ class RolloutWorker:
         if not runs:
             return []
         ds = self.dataset
-        last = []
-        for e in runs:
-            seen = e.poses[:-1] if e.stopped else e.poses
-            before = e.q["expert"]["poses"][max(0, e.start - N_FRAMES) : e.start]
-            frames = (before + seen)[-N_FRAMES:]
-            last.append([frames[0]] * (N_FRAMES - len(frames)) + frames)
+        last = [answer_poses(e.q, e.start, e.poses[:-1] if e.stopped else e.poses) for e in runs]
         f = feats([p for fr in last for p in fr]).reshape(len(runs), N_FRAMES, -1)
         qv = ds["vocab"]["questions"]
         tokens = torch.from_numpy(question_tokens([e.q["question"] for e in runs], qv))
