@@ -10,7 +10,8 @@ A frame *shows* a category when it covers at least 1% of the frame in the semant
 network *detects* it when at least the modular navigator's TARGET_PIXELS pixels get the
 category with a probability of at least ``--confidence`` (or the category's own threshold from
 ``--thresholds FILE``). Printed per network: over the categories the dataset's questions name,
-frame-level precision and recall, the macro recall (each question category counts once), the
+frame-level precision and recall, the macro recall (each question category counts once) and the
+recall by questions (each category weighted by the questions that name it), the
 number of question categories found in at least half the frames that show them, and, with
 ``--per-category``, each category's threshold and recall. ``--calibrate OUT.json [--beta B]``
 writes the per-category thresholds with the best F-beta on these frames (for
@@ -79,9 +80,11 @@ def main() -> None:
         tp, fp, fn = (det & truth).sum(), (det & ~truth).sum(), (~det & truth).sum()
         recall = (det & truth).sum(0) / np.maximum(truth.sum(0), 1)
         seen = truth.sum(0) > 0
+        weight = np.array([asked[SEMANTIC_NAMES[c]] for c in cats], float) * seen
         print(
             f"{path}: precision {tp / max(tp + fp, 1):.2f} recall {tp / max(tp + fn, 1):.2f}"
             f"  macro recall {recall[seen].mean():.2f}"
+            f"  by questions {(recall * weight).sum() / weight.sum():.2f}"
             f"  categories found in >= half their frames {(recall[seen] >= 0.5).sum()} of"
             f" {seen.sum()}  ({len(thresholds)} categories with their own threshold)"
         )

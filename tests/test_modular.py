@@ -212,6 +212,37 @@ def test_perception_training_keeps_its_best_val_epoch_and_anneals_the_rate(
     assert last["optimizer"]["param_groups"][0]["lr"] < cfg.lr / 2  # annealed (4 steps here)
 
 
+def test_perception_fine_tunes_from_init_and_refuses_another_kind(tiny, tiny_run, tmp_path):
+    import torch
+
+    from eqa.models.checkpoint import CheckpointError, load_checkpoint
+    from eqa.train import cnn
+    from eqa.train.common import make_config
+
+    def train(name: str, **overrides) -> dict:
+        cfg = make_config(
+            cnn.CNNConfig, "tiny", "perception", epochs=1, train_frames=32, val_frames=16,
+            **overrides,
+        )  # fmt: skip
+        (tmp_path / name).mkdir()
+        cnn.train_cnn(cfg, tiny, tmp_path / name, kind="perception")
+        return load_checkpoint(tmp_path / name / "perception.pt")["model"]
+
+    def weights(state: dict) -> dict:  # the learned tensors (not BatchNorm's running stats)
+        return {k: v for k, v in state.items() if "running" not in k and "batches" not in k}
+
+    first = train("first")
+    init = str(tmp_path / "first" / "perception.pt")
+    kept = train("kept", init=init, lr=0.0)  # a zero rate keeps what it starts from
+    fresh = train("fresh", lr=0.0)
+    assert all(torch.equal(v, weights(kept)[k]) for k, v in weights(first).items())
+    assert not all(torch.equal(v, weights(fresh)[k]) for k, v in weights(first).items())
+    moved = train("moved", init=init)
+    assert not all(torch.equal(v, weights(moved)[k]) for k, v in weights(first).items())
+    with pytest.raises(CheckpointError, match="--init needs a perception.pt"):
+        train("wrong", init=str(tiny_run / "cnn.pt"))
+
+
 def _corridor() -> tuple[_Map, int, int]:
     """A map of an east-west corridor around the spawn, open at both ends, whose west end is
     one cell nearer; and the spawn's cell."""

@@ -77,14 +77,29 @@ def perception(
         max=1.0,
         help="Share of the train frames that look at an object up close (override the preset).",
     ),
+    init: Path | None = typer.Option(
+        None, "--init", help="Fine-tune this perception.pt instead of training from scratch."
+    ),
+    lr: float | None = typer.Option(None, "--lr", min=0.0, help="Override the preset."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """The modular navigator's perception (segmentation and depth from RGB); RUN/perception.pt."""
-    _train_frames("perception", data, run, preset, seed, epochs, as_json, object_views)
+    _train_frames(
+        "perception", data, run, preset, seed, epochs, as_json, object_views,
+        init=str(init) if init else None, lr=lr,
+    )  # fmt: skip
 
 
 def _train_frames(
-    kind: str, data, run, preset, seed, epochs, as_json, object_views: float | None = None
+    kind: str,
+    data,
+    run,
+    preset,
+    seed,
+    epochs,
+    as_json,
+    object_views: float | None = None,
+    **overrides: Any,
 ) -> None:
     """`train cnn` and `train perception`: one trainer, the same frames and metrics."""
     from eqa.train.cnn import CNNConfig, train_cnn
@@ -92,7 +107,13 @@ def _train_frames(
 
     _train(
         lambda: make_config(
-            CNNConfig, preset, kind, seed=seed, epochs=epochs, object_views=object_views
+            CNNConfig,
+            preset,
+            kind,
+            seed=seed,
+            epochs=epochs,
+            object_views=object_views,
+            **overrides,
         ),
         lambda cfg: train_cnn(cfg, data, run, progress=progress_bar, kind=kind),
         as_json,

@@ -28,7 +28,12 @@ from eqa.data.cache import build_frames
 from eqa.data.format import load_dataset
 from eqa.fileio import locked
 from eqa.house.catalog import SEMANTIC_NAMES
-from eqa.models.checkpoint import save_checkpoint
+from eqa.models.checkpoint import (
+    CheckpointError,
+    checkpoint_kind,
+    load_checkpoint,
+    save_checkpoint,
+)
 from eqa.models.cnn import OUTPUT_STRIDE, MultitaskCNN
 from eqa.models.perception import PerceptionNet
 from eqa.progress import silent
@@ -71,6 +76,9 @@ class CNNConfig:
     object_views: float = 0.0
     """Share of the train frames that look at a random object of their house from 0.3-2.5 m in
     its room (the rest are random views; val frames stay random, so mIoU stays comparable)."""
+    init: str = ""
+    """A checkpoint of the same kind (``cnn.pt`` or ``perception.pt``) whose weights the run
+    starts from instead of a fresh initialisation: the run fine-tunes it."""
 
 
 def _batch(arrays: dict[str, np.ndarray], idx: np.ndarray):
@@ -107,6 +115,17 @@ def class_weights(seg: np.ndarray, n_classes: int) -> torch.Tensor:
     w[present] = 1.0 / np.sqrt(counts[present] / counts.sum())
     w[present] /= w[present].mean()
     return torch.tensor(w, dtype=torch.float32)
+
+
+def load_weights(model: nn.Module, path, kind: str) -> None:
+    """Load the weights of checkpoint ``path`` (of ``kind``) into ``model`` to fine-tune them."""
+    ck = load_checkpoint(path)
+    if checkpoint_kind(ck) != kind:
+        raise CheckpointError(
+            f"{path}: is a {checkpoint_kind(ck)} checkpoint; --init needs a {kind}.pt written "
+            f"by `eqa train {kind}`"
+        )
+    model.load_state_dict(ck["model"])
 
 
 @torch.no_grad()
@@ -174,6 +193,8 @@ def train_cnn(
         val = frames("val", cfg.val_frames, cfg.seed + 1)
     gen = seed_everything(cfg.seed)
     model = KINDS[kind](len(SEMANTIC_NAMES))
+    if cfg.init:
+        load_weights(model, cfg.init, kind)
     weight = class_weights(train["seg"], len(SEMANTIC_NAMES)) if cfg.balanced else None
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     last = run_dir / f"{kind}_last.pt"
