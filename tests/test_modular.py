@@ -375,3 +375,27 @@ def test_an_episode_that_finds_nothing_in_time_ends_at_its_best_guess(monkeypatc
     monkeypatch.setattr(modular, "FALLBACK_AFTER", 0)
     m.target[:] = 0
     assert action(6) == TURN_LEFT
+
+
+def test_the_goal_is_the_targets_core_not_a_short_smear(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import FORWARD, STOP
+
+    # Open floor; the agent at its spawn facing north. A predicted depth that fell short left a
+    # smear of a few target pixels 0.3-0.4 m ahead; the object's near views put 200 pixels in
+    # one cell 1.5 m ahead.
+    m = _Map(origin=(0.0, 0.0), heading=N_HEADINGS // 4)
+    i0, j0 = (int(v) for v in m.cell(0.05, 0.05))
+    for di in range(-5, 26):
+        m.add(m.free, np.full(21, i0 + di), np.arange(j0 - 10, j0 + 11))
+    for di in (3, 4):
+        m.add(m.target, np.full(3, i0 + di), np.arange(j0 - 1, j0 + 2), 3.0)
+    m.add(m.target, np.array([i0 + 15]), np.array([j0]), 200.0)
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["sofa"]])
+
+    assert _first_action(agent, m) == STOP  # every target cell is a goal: the smear's ring
+    monkeypatch.setattr(modular, "CORE_SHARE", 0.7)
+    assert _first_action(agent, m) == FORWARD  # the core's ring is 1 m ahead
+    monkeypatch.setattr(modular, "CORE_SHARE", 0.95)
+    assert _first_action(agent, m) == STOP  # 95% of the mass needs a smear cell too

@@ -115,6 +115,13 @@ PREP_STOP_RADIUS = 0.0
 # at T-10 54 -> 64%, preposition accuracy 37.8 / 31.1 / 27.0% (bench/modular_prep.py).
 RELATE_FACE = False
 RELATE_RADIUS = 1.0
+# Measured, off: the goal is the cells within STOP_RADIUS of the target cells that hold the
+# largest CORE_SHARE of the mapped target pixels (1: of every target cell). The network's depth,
+# when short, smears an object's far views toward the agent in cells of few pixels each (val
+# houses 0-13, T-30: 30% of Modular-CNN's episodes stop on a true detection short of the
+# region). Val, all 67 houses, Modular-CNN, 0.7: accuracy +2.0 / +0.6 / +1.7 points, d_T -0.06
+# / -0.11 / -0.07 m, but %stop -5 / -6 / -5 (README "What we tried" item 5).
+CORE_SHARE = 1.0
 
 
 def question_relation(program: list[dict]) -> str | None:
@@ -330,6 +337,20 @@ class _Map:
         return slice(r0, r1), slice(c0, c1)
 
 
+def _core(target: np.ndarray, share: float) -> np.ndarray:
+    """The cells holding the largest ``share`` of ``target``'s mass (all of them at 1)."""
+    if share >= 1.0:
+        return target > 0
+    nz = np.flatnonzero(target)
+    v = target.ravel()[nz]
+    order = np.argsort(-v, kind="stable")
+    mass = np.cumsum(v[order])
+    n = int(np.searchsorted(mass, share * mass[-1])) + 1
+    core = np.zeros(target.shape, bool)
+    core.ravel()[nz[order[:n]]] = True
+    return core
+
+
 def _off_heading(bearing, hd: int):
     """Signed angle (radians, in [-pi, pi)) from heading index ``hd`` to ``bearing``."""
     return (bearing - hd * 2 * math.pi / N_HEADINGS + math.pi) % (2 * math.pi) - math.pi
@@ -503,7 +524,7 @@ class ModularAgent(Agent):
         if target.sum() >= self.perception.min_pixels:
             radius = PREP_STOP_RADIUS if PREP_STOP_RADIUS and self.relations[i] else STOP_RADIUS
             r = int(round(radius / CELL))
-            goal = ndimage.binary_dilation(tgt, iterations=r) & ~blocked
+            goal = ndimage.binary_dilation(_core(target, CORE_SHARE), iterations=r) & ~blocked
             ti, tj = np.nonzero(tgt)
             near = np.hypot(ti - ai, tj - aj).min() * CELL <= STUCK_RADIUS
             if goal[ai, aj] or (near and m.stuck >= STUCK_BUMPS):
