@@ -6,15 +6,17 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
     .venv/bin/python bench/modular_stops.py --row Modular-CNN --set '{"CORE_SHARE": 0.7}'
 
 For the houses ``A:B`` of the sorted val split, sorts every episode by how it ended: stopped
-within the target margin (0.5 m of the region), or stopped short of it on a sure target, on the
-fallback's weak guess or on neither; or not stopped with a sure target mapped, a weak one, or
-nothing. Per group: its share, accuracy (the shipped VQA), mean d_T, how many ever came within
-the margin, how far the centroid of what the agent mapped as the target lies from the true
-object (median), the share of those mapped pixels within 0.5 m of the object's box, the agent's
-final distance to the object's centre (median) and how many had bumped twice near it (the
-stuck stop). It tells a false detection (mapped far from the object) from a true one the agent
-stopped short of. ``--set`` patches constants of eqa.rollout.modular, as in
-bench/modular_val.py. One process, one core: about 5 minutes for Modular-CNN on 14 houses.
+within 0.5 m of the target region (d_T <= 0.5), or stopped farther on a sure target, on the
+fallback's weak guess or on neither (no frontier left); or not stopped with a sure target
+mapped, a weak one, or nothing. Per group: its share, accuracy (``--ckpt``'s vqa.pt, the
+paper's VQA by default), mean d_T, how many ever came within 0.5 m of the region, how far the
+centroid of what the agent mapped as the target lies from the true object (median), the mean
+share of those mapped pixels within 0.5 m of the object's box, the agent's final distance to
+the object's centre (median) and how many bumped STUCK_BUMPS times once a target was mapped
+(the stuck rule's count; the rule also needs the agent within STUCK_RADIUS). It tells a false
+detection (mapped far from the object) from a true one the agent stopped short of. ``--set``
+patches constants of eqa.rollout.modular, as in bench/modular_val.py. One process, one core:
+about 5 minutes for Modular-CNN on 14 houses.
 """
 
 from __future__ import annotations
@@ -24,13 +26,13 @@ import json
 import numpy as np
 
 from eqa.evaluate.nav import episode_metrics
+from eqa.rollout import modular
 from eqa.rollout.episodes import HouseJob, RolloutWorker
-from eqa.rollout.modular import FALLBACK_AFTER, TARGET_PIXELS
 from modular_common import parser, patch, val_houses, worker
 
-NEAR = 0.5  # metres from the target region: the margin the answerer's best views are from
+NEAR = 0.5  # metres from the target region
 GROUPS = (
-    ("stopped within the margin", lambda g: g["stopped"] & g["in_margin"]),
+    ("stopped within 0.5 m", lambda g: g["stopped"] & g["in_margin"]),
     ("stopped short, sure target", lambda g: g["stopped"] & ~g["in_margin"] & g["sure"]),
     ("stopped short, weak guess", lambda g: g["stopped"] & ~g["in_margin"] & g["weak"]),
     ("stopped short, neither", lambda g: g["stopped"] & ~g["in_margin"] & ~g["sure"] & ~g["weak"]),
@@ -43,7 +45,7 @@ GROUPS = (
 def mapped(m, box) -> tuple[float, float]:
     """Metres from the mapped target's centroid to the object's centre, and the share of the
     mapped pixels within 0.5 m of its box (NaN when nothing was mapped)."""
-    t = m.target if m.target.sum() >= TARGET_PIXELS or m.weak is None else m.weak
+    t = m.target if m.target.sum() >= modular.TARGET_PIXELS or m.weak is None else m.weak
     ti, tj = np.nonzero(t)
     if not len(ti):
         return float("nan"), float("nan")
@@ -80,9 +82,9 @@ def main() -> None:
             assert run.q["id"] == e.question
             m = agent.maps[run.slot]
             box = next(b["box"] for b in run.q["bbox"] if b["type"] == "object")
-            sure = m.target.sum() >= TARGET_PIXELS
-            weak = not sure and m.weak is not None and m.weak.sum() >= TARGET_PIXELS
-            weak = weak and m.seen > FALLBACK_AFTER
+            sure = m.target.sum() >= modular.TARGET_PIXELS  # read after --set patched them
+            weak = not sure and m.weak is not None and m.weak.sum() >= modular.TARGET_PIXELS
+            weak = weak and bool(modular.FALLBACK_AFTER) and m.seen > modular.FALLBACK_AFTER
             x, y, _ = e.poses[-1]
             centre = ((box[0] + box[3]) / 2, (box[1] + box[4]) / 2)
             rows.append({
@@ -91,11 +93,11 @@ def main() -> None:
                 "d_T": e.distances[-1], "came_near": min(e.distances) <= NEAR,
                 "off": mapped(m, box)[0], "on_box": mapped(m, box)[1],
                 "to_object": float(np.hypot(x - centre[0], y - centre[1])),
-                "stuck": m.stuck >= 2,
+                "stuck": m.stuck >= modular.STUCK_BUMPS,
             })  # fmt: skip
     g = {k: np.array([r[k] for r in rows]) for k in rows[0]}
     print(f"{args.row} {args.spawn}, val houses {args.houses}, {args.set}: {len(rows)} episodes")
-    print(f"  {'':28s} share  acc    d_T  came near  map off  on box  to object  stuck")
+    print(f"  {'':28s} share  acc    d_T  came near  map off  on box  to object  bumps")
     for name, pick in GROUPS:
         s = pick(g)
         if not s.any():

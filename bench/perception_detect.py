@@ -11,7 +11,7 @@ network *detects* it when at least the modular navigator's TARGET_PIXELS pixels 
 category with a probability of at least ``--confidence`` (or the category's own threshold from
 ``--thresholds FILE``). Printed per network: over the categories the dataset's questions name,
 frame-level precision and recall, the macro recall (each question category counts once) and the
-recall by questions (each category weighted by the questions that name it), the
+recall by questions (each category weighted by the questions of every split that name it), the
 number of question categories found in at least half the frames that show them, and, with
 ``--per-category``, each category's threshold and recall. ``--calibrate OUT.json [--beta B]``
 writes the per-category thresholds with the best F-beta on these frames (for
@@ -84,7 +84,7 @@ def main() -> None:
         print(
             f"{path}: precision {tp / max(tp + fp, 1):.2f} recall {tp / max(tp + fn, 1):.2f}"
             f"  macro recall {recall[seen].mean():.2f}"
-            f"  by questions {(recall * weight).sum() / weight.sum():.2f}"
+            f"  by questions {(recall * weight).sum() / max(weight.sum(), 1):.2f}"
             f"  categories found in >= half their frames {(recall[seen] >= 0.5).sum()} of"
             f" {seen.sum()}  ({len(thresholds)} categories with their own threshold)"
         )

@@ -239,8 +239,19 @@ def test_perception_fine_tunes_from_init_and_refuses_another_kind(tiny, tiny_run
     assert not all(torch.equal(v, weights(fresh)[k]) for k, v in weights(first).items())
     moved = train("moved", init=init)
     assert not all(torch.equal(v, weights(moved)[k]) for k, v in weights(first).items())
-    with pytest.raises(CheckpointError, match="--init needs a perception.pt"):
+    with pytest.raises(CheckpointError, match="a perception checkpoint is needed"):
         train("wrong", init=str(tiny_run / "cnn.pt"))
+    # The command line passes --init and --lr through: a zero rate keeps the weights again.
+    from typer.testing import CliRunner
+
+    from eqa.cli.main import app
+
+    cli = tmp_path / "cli"
+    args = ["train", "perception", "--data", str(tiny), "--run", str(cli), "--preset", "tiny"]
+    r = CliRunner().invoke(app, [*args, "--init", init, "--lr", "0"])
+    assert r.exit_code == 0, r.output
+    again = load_checkpoint(cli / "perception.pt")["model"]
+    assert all(torch.equal(v, weights(again)[k]) for k, v in weights(first).items())
 
 
 def _corridor() -> tuple[_Map, int, int]:
@@ -377,7 +388,19 @@ def test_an_episode_that_finds_nothing_in_time_ends_at_its_best_guess(monkeypatc
     assert action(6) == TURN_LEFT
 
 
-def test_the_goal_is_the_targets_core_not_a_short_smear(monkeypatch):
+def test_the_targets_core_takes_the_largest_cells():
+    from eqa.rollout.modular import _core
+
+    t = np.array([[0, 1, 0], [5, 0, 2], [0, 0, 10]], np.float32)
+    assert (_core(t, 0.5) == (t >= 10)).all()  # 10 of 18 is past half
+    assert (_core(t, 0.6) == (t >= 5)).all()
+    assert (_core(t, 1.0) == (t > 0)).all() and (_core(t, 0.0) == (t >= 10)).all()
+    ties = np.array([[3, 3], [3, 3]], np.float32)  # ties at the cut: in row-major order
+    assert (_core(ties, 0.5) == np.array([[True, True], [False, False]])).all()
+    assert not _core(np.zeros((2, 2), np.float32), 0.5).any()
+
+
+def test_with_core_share_the_goal_is_the_targets_core_not_a_short_smear(monkeypatch):
     from eqa.rollout import modular
     from eqa.sim.agent import FORWARD, STOP
 

@@ -75,6 +75,20 @@ def test_a_cosine_run_of_another_length_is_another_run():
     assert same_run(asdict(flat), replace(flat, epochs=9))
 
 
+def test_a_run_saved_before_a_config_field_existed_resumes():
+    """A run interrupted before an upgrade added a field (``init``) is the same run."""
+    from dataclasses import asdict, replace
+
+    from eqa.train.cnn import CNNConfig
+    from eqa.train.common import make_config, same_run
+
+    cfg = make_config(CNNConfig, "tiny", "perception")
+    old = {k: v for k, v in asdict(cfg).items() if k not in ("init", "object_views")}
+    assert same_run(old, cfg)
+    assert not same_run(old, replace(cfg, init="a/perception.pt"))  # not when it is set now
+    assert not same_run(old, replace(cfg, object_views=0.5))
+
+
 def test_bad_inputs_are_clear_errors(tiny, tmp_path):
     r = runner.invoke(
         app, ["train", "cnn", "--data", str(tiny), "--run", str(tmp_path), "--preset", "huge"]

@@ -78,7 +78,11 @@ def perception(
         help="Share of the train frames that look at an object up close (override the preset).",
     ),
     init: Path | None = typer.Option(
-        None, "--init", help="Fine-tune this perception.pt instead of training from scratch."
+        None,
+        "--init",
+        exists=True,
+        dir_okay=False,
+        help="Fine-tune this perception.pt instead of training from scratch.",
     ),
     lr: float | None = typer.Option(None, "--lr", min=0.0, help="Override the preset."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),

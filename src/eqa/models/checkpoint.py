@@ -149,6 +149,16 @@ def load_encoder(cnn_ckpt) -> tuple[Encoder, dict]:
     return enc, ck
 
 
+def load_weights(model: nn.Module, path, kind: str, how: str) -> None:
+    """Load checkpoint ``path``'s weights into ``model``, to fine-tune them.
+
+    A checkpoint of another ``kind`` or shape is refused, naming ``how`` makes a right one.
+    """
+    ck = load_checkpoint(path)
+    _expect(path, ck, (kind,))
+    _load_state(path, model, ck["model"], how)
+
+
 def load_perception(path) -> PerceptionNet:
     """The modular navigator's trained perception network, frozen, in eval mode."""
     ck = load_checkpoint(path)

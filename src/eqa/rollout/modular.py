@@ -119,7 +119,7 @@ RELATE_RADIUS = 1.0
 # largest CORE_SHARE of the mapped target pixels (1: of every target cell). The network's depth,
 # when short, smears an object's far views toward the agent in cells of few pixels each (val
 # houses 0-13, T-30: 30% of Modular-CNN's episodes stop on a true detection short of the
-# region). Val, all 67 houses, Modular-CNN, 0.7: accuracy +2.0 / +0.6 / +1.7 points, d_T -0.06
+# region). Val, all 67 houses, Modular-CNN, 0.7: accuracy +2.0 / +0.7 / +1.7 points, d_T -0.06
 # / -0.11 / -0.07 m, but %stop -5 / -6 / -5 (README "What we tried" item 5).
 CORE_SHARE = 1.0
 
@@ -338,14 +338,17 @@ class _Map:
 
 
 def _core(target: np.ndarray, share: float) -> np.ndarray:
-    """The cells holding the largest ``share`` of ``target``'s mass (all of them at 1)."""
-    if share >= 1.0:
-        return target > 0
+    """The cells holding the largest ``share`` of ``target``'s mass (all of them at 1).
+
+    Cells tied at the cut are taken in row-major order, as the README's numbers were measured.
+    """
     nz = np.flatnonzero(target)
+    if share >= 1.0 or not len(nz):
+        return target > 0
     v = target.ravel()[nz]
     order = np.argsort(-v, kind="stable")
     mass = np.cumsum(v[order])
-    n = int(np.searchsorted(mass, share * mass[-1])) + 1
+    n = min(int(np.searchsorted(mass, share * mass[-1])) + 1, len(nz))
     core = np.zeros(target.shape, bool)
     core.ravel()[nz[order[:n]]] = True
     return core

@@ -28,12 +28,7 @@ from eqa.data.cache import build_frames
 from eqa.data.format import load_dataset
 from eqa.fileio import locked
 from eqa.house.catalog import SEMANTIC_NAMES
-from eqa.models.checkpoint import (
-    CheckpointError,
-    checkpoint_kind,
-    load_checkpoint,
-    save_checkpoint,
-)
+from eqa.models.checkpoint import load_weights, save_checkpoint
 from eqa.models.cnn import OUTPUT_STRIDE, MultitaskCNN
 from eqa.models.perception import PerceptionNet
 from eqa.progress import silent
@@ -117,17 +112,6 @@ def class_weights(seg: np.ndarray, n_classes: int) -> torch.Tensor:
     return torch.tensor(w, dtype=torch.float32)
 
 
-def load_weights(model: nn.Module, path, kind: str) -> None:
-    """Load the weights of checkpoint ``path`` (of ``kind``) into ``model`` to fine-tune them."""
-    ck = load_checkpoint(path)
-    if checkpoint_kind(ck) != kind:
-        raise CheckpointError(
-            f"{path}: is a {checkpoint_kind(ck)} checkpoint; --init needs a {kind}.pt written "
-            f"by `eqa train {kind}`"
-        )
-    model.load_state_dict(ck["model"])
-
-
 @torch.no_grad()
 def evaluate_cnn(
     model: nn.Module, arrays: dict[str, np.ndarray], batch: int = 64
@@ -188,13 +172,17 @@ def train_cnn(
                 data_dir, dataset, split, n, cfg.size, seed, cache / name, adv, share
             )
 
+    model = KINDS[kind](len(SEMANTIC_NAMES))
+    how = f"eqa train {kind}"
+    if cfg.init:  # a wrong file fails before the frames are rendered
+        load_weights(model, cfg.init, kind, how)
     with r.main_first():  # rank 0 renders the frame caches, the others read them
         train = frames("train", cfg.train_frames, cfg.seed, cfg.object_views)
         val = frames("val", cfg.val_frames, cfg.seed + 1)
     gen = seed_everything(cfg.seed)
-    model = KINDS[kind](len(SEMANTIC_NAMES))
+    model = KINDS[kind](len(SEMANTIC_NAMES))  # initialised from the seed
     if cfg.init:
-        load_weights(model, cfg.init, kind)
+        load_weights(model, cfg.init, kind, how)
     weight = class_weights(train["seg"], len(SEMANTIC_NAMES)) if cfg.balanced else None
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     last = run_dir / f"{kind}_last.pt"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import tomllib
-from dataclasses import asdict, fields
+from dataclasses import MISSING, asdict, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -48,6 +48,9 @@ def same_run(saved: dict, cfg) -> bool:
     not a run with a cosine learning rate, whose schedule spans its whole length.
     """
     now = asdict(cfg)
+    # A field added since the run was saved takes its default there (the run predates it).
+    defaults = {f.name: f.default for f in fields(cfg) if f.default is not MISSING}
+    saved = {**{k: v for k, v in defaults.items() if k not in saved}, **saved}
     length = ("iterations", "rounds") if now.get("cosine") else ("epochs", "iterations", "rounds")
     return {k: v for k, v in saved.items() if k not in length} == {
         k: v for k, v in now.items() if k not in length
