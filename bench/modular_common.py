@@ -6,6 +6,7 @@ Imported by the scripts beside it (``python bench/X.py`` puts this folder on ``s
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import torch
@@ -23,6 +24,12 @@ def parser(doc: str, houses: str, rows: tuple = modular.MODULAR_ROWS) -> argpars
     ap.add_argument("--row", choices=rows, default="Modular-True")
     ap.add_argument("--houses", default=houses, help="A:B, a slice of the sorted val houses")
     return ap
+
+
+def one_spawn(ap: argparse.ArgumentParser, spawn: str) -> None:
+    """Options --spawn (one of T10 / T30 / T50, default ``spawn``) and --set (see :func:`patch`)."""
+    ap.add_argument("--spawn", default=spawn, choices=["T10", "T30", "T50"])
+    ap.add_argument("--set", default="{}", help="JSON of constants to patch")
 
 
 def patch(settings: dict) -> dict:
@@ -44,6 +51,12 @@ def worker(args: argparse.Namespace) -> RolloutWorker:
     torch.set_num_threads(1)  # one core each: two runs side by side do not fight over both
     ckpt = Path(args.ckpt)
     return RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
+
+
+def patched_worker(args: argparse.Namespace) -> RolloutWorker:
+    """:func:`patch` with ``args.set`` (a JSON object, :func:`one_spawn`), then :func:`worker`."""
+    patch(json.loads(args.set))
+    return worker(args)
 
 
 def val_houses(dataset: dict, spec: str) -> list[str]:

@@ -15,7 +15,6 @@ bench/modular_val.py. One process, one core (houses 0:27: about 2 minutes).
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
@@ -23,18 +22,16 @@ import numpy as np
 from eqa.rollout import modular
 from eqa.rollout.episodes import HouseJob
 from eqa.sim.agent import N_HEADINGS
-from modular_common import parser, patch, val_houses, worker
+from modular_common import one_spawn, parser, patched_worker, val_houses
 
 IN_VIEW = 0.005  # share of the frame from which an object counts as in view
 
 
 def main() -> None:
     ap = parser(__doc__, "0:27")
-    ap.add_argument("--spawn", default="T10", choices=["T10", "T30", "T50"])
-    ap.add_argument("--set", default="{}", help="JSON of constants to patch")
+    one_spawn(ap, "T10")
     args = ap.parse_args()
-    patch(json.loads(args.set))
-    w = worker(args)
+    w = patched_worker(args)
     ds = w.dataset
     rows, relations = [], []
     for hid in val_houses(ds, args.houses):

@@ -21,14 +21,12 @@ about 5 minutes for Modular-CNN on 14 houses.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from eqa.evaluate.nav import episode_metrics
 from eqa.rollout import modular
 from eqa.rollout.episodes import HouseJob, RolloutWorker
-from modular_common import parser, patch, val_houses, worker
+from modular_common import one_spawn, parser, patched_worker, val_houses
 
 NEAR = 0.5  # metres from the target region
 GROUPS = (
@@ -60,11 +58,9 @@ def mapped(m, box) -> tuple[float, float]:
 
 def main() -> None:
     ap = parser(__doc__, "0:14")
-    ap.add_argument("--spawn", default="T30", choices=["T10", "T30", "T50"])
-    ap.add_argument("--set", default="{}", help="JSON of constants to patch")
+    one_spawn(ap, "T30")
     args = ap.parse_args()
-    patch(json.loads(args.set))
-    w = worker(args)
+    w = patched_worker(args)
     started = {}
     real = RolloutWorker._start_agents
 

@@ -15,30 +15,26 @@ the benchmark's protocol: how many actions the agent would need). One process, o
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from eqa.evaluate.nav import episode_metrics
 from eqa.params import AGENT
 from eqa.rollout.episodes import HouseJob
 from eqa.sim.agent import FORWARD
-from modular_common import parser, patch, val_houses, worker
+from modular_common import one_spawn, parser, patched_worker, val_houses
 
 NEAR = 0.5  # metres from the target region that count as having come near
 
 
 def main() -> None:
     ap = parser(__doc__, "0:27")
-    ap.add_argument("--spawn", default="T50", choices=["T10", "T30", "T50"])
-    ap.add_argument("--set", default="{}", help="JSON of constants to patch")
+    one_spawn(ap, "T50")
     ap.add_argument(
         "--max-actions", type=int, default=AGENT.max_actions,
         help="the episode's action budget (the benchmark's is 100; more asks how far it is)",
     )  # fmt: skip
     args = ap.parse_args()
-    patch(json.loads(args.set))
-    w = worker(args)
+    w = patched_worker(args)
     ds = w.dataset
     rows = []
     for hid in val_houses(ds, args.houses):
