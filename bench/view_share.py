@@ -7,8 +7,9 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
 
 Runs the rows on the houses ``A:B`` of the sorted val split from one spawn and prints, per row,
 accuracy, the median of the target object's largest pixel share in the 5 answer frames (the
-runner's ``visible``), then accuracy per question type in bins of that share. One process, one
-core (Modular-True and the expert's replay: about 2 minutes for 14 houses).
+runner's ``visible``), then accuracy per question type in bins of that share. ``--set`` patches
+constants of eqa.rollout.modular, as in bench/modular_val.py. One process, one core
+(Modular-True and the expert's replay: about 2 minutes for 14 houses).
 """
 
 from __future__ import annotations
@@ -19,17 +20,17 @@ import numpy as np
 
 from eqa.evaluate.nav import episode_metrics
 from eqa.rollout.episodes import HouseJob
-from modular_common import parser, val_houses, worker
+from modular_common import one_spawn, parser, patched_worker, val_houses
 
 BINS = ((0.0, 0.01), (0.01, 0.3), (0.3, 1.01))  # not in view, in view, large
 
 
 def main() -> None:
     ap = parser(__doc__, "0:14")
-    ap.add_argument("--spawn", default="T10", choices=["T10", "T30", "T50"])
+    one_spawn(ap, "T10")
     ap.add_argument("--rows", default="ShortestPath+VQA,Modular-True")
     args = ap.parse_args()
-    w = worker(args)
+    w = patched_worker(args)
     ds = w.dataset
     types = {q["id"]: q["type"] for qs in ds["questions"].values() for q in qs}
     rows = args.rows.split(",")

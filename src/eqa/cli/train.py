@@ -89,22 +89,12 @@ def perception(
 ) -> None:
     """The modular navigator's perception (segmentation and depth from RGB); RUN/perception.pt."""
     _train_frames(
-        "perception", data, run, preset, seed, epochs, as_json, object_views,
-        init=str(init) if init else None, lr=lr,
+        "perception", data, run, preset, seed, epochs, as_json,
+        object_views=object_views, init=str(init) if init else None, lr=lr,
     )  # fmt: skip
 
 
-def _train_frames(
-    kind: str,
-    data,
-    run,
-    preset,
-    seed,
-    epochs,
-    as_json,
-    object_views: float | None = None,
-    **overrides: Any,
-) -> None:
+def _train_frames(kind: str, data, run, preset, seed, epochs, as_json, **overrides: Any) -> None:
     """`train cnn` and `train perception`: one trainer, the same frames and metrics."""
     from eqa.train.cnn import CNNConfig, train_cnn
     from eqa.train.common import make_config
@@ -116,7 +106,6 @@ def _train_frames(
             kind,
             seed=seed,
             epochs=epochs,
-            object_views=object_views,
             **overrides,
         ),
         lambda cfg: train_cnn(cfg, data, run, progress=progress_bar, kind=kind),

@@ -172,17 +172,13 @@ def train_cnn(
                 data_dir, dataset, split, n, cfg.size, seed, cache / name, adv, share
             )
 
+    gen = seed_everything(cfg.seed)  # rendering draws from its own generators, not torch's
     model = KINDS[kind](len(SEMANTIC_NAMES))
-    how = f"eqa train {kind}"
-    if cfg.init:  # a wrong file fails before the frames are rendered
-        load_weights(model, cfg.init, kind, how)
+    if cfg.init:  # before the frames are rendered: a wrong file fails at once
+        load_weights(model, cfg.init, kind, f"eqa train {kind}")
     with r.main_first():  # rank 0 renders the frame caches, the others read them
         train = frames("train", cfg.train_frames, cfg.seed, cfg.object_views)
         val = frames("val", cfg.val_frames, cfg.seed + 1)
-    gen = seed_everything(cfg.seed)
-    model = KINDS[kind](len(SEMANTIC_NAMES))  # initialised from the seed
-    if cfg.init:
-        load_weights(model, cfg.init, kind, how)
     weight = class_weights(train["seg"], len(SEMANTIC_NAMES)) if cfg.balanced else None
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     last = run_dir / f"{kind}_last.pt"
