@@ -137,6 +137,35 @@ def test_stats_report_the_margin_and_the_entropy_of_the_final_set(tiny):
     assert "low answer entropy (final set)" in s["filters"]
 
 
+def test_near_views_keep_their_random_heading_into_walls(tiny, tmp_path):
+    """Near views are the random poses that skip the open-view search, so the network sees
+    walls up close as an agent does; without them the poses are those of the old caches."""
+    import numpy as np
+
+    from eqa.data.cache import MIN_VIEW_DEPTH, build_frames, frame_poses
+
+    ds = load_dataset(tiny)
+    plain = frame_poses(tiny, ds, "train", 60, 3)
+    near = frame_poses(tiny, ds, "train", 60, 3, near_views=0.5)
+    assert [p[:4] for p in near] == [p[:4] for p in plain]  # the same draws, only kept headings
+    assert not any(p[4] for p in plain)
+    assert sum(p[4] for p in near) == pytest.approx(30, abs=len(ds["splits"]["train"]))
+    with pytest.raises(ValueError, match="near_views"):
+        frame_poses(tiny, ds, "train", 10, 0, near_views=-0.1)
+    with pytest.raises(ValueError, match="at most 1"):
+        frame_poses(tiny, ds, "train", 10, 0, object_views=0.6, near_views=0.6)
+    # Rendered: only near views look into a wall (median depth under the open-view limit).
+    a = build_frames(tiny, ds, "train", 60, 32, 3, tmp_path / "open")
+    b = build_frames(tiny, ds, "train", 60, 32, 3, tmp_path / "near", near_views=1.0)
+
+    def closed(arrays) -> float:  # the share of frames looking into a wall
+        return float(np.mean(np.median(arrays["depth"].reshape(60, -1), 1) < MIN_VIEW_DEPTH))
+
+    assert closed(b) > closed(a) + 0.1, (closed(a), closed(b))
+    key = json.loads((tmp_path / "near" / "meta.json").read_text())["key"]
+    assert key["near_views"] == 1.0
+
+
 def test_object_views_look_at_the_house_objects_from_their_room(tiny, tmp_path):
     """The perception network's object views: free poses in an object's room that see objects
     up close far more often than random poses do; their share is part of the cache's key."""

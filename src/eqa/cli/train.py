@@ -77,6 +77,14 @@ def perception(
         max=1.0,
         help="Share of the train frames that look at an object up close (override the preset).",
     ),
+    near_views: float | None = typer.Option(
+        None,
+        "--near-views",
+        min=0.0,
+        max=1.0,
+        help="Share of the train frames that keep a random heading, walls up close included"
+        " (override the preset).",
+    ),
     init: Path | None = typer.Option(
         None,
         "--init",
@@ -90,7 +98,8 @@ def perception(
     """The modular navigator's perception (segmentation and depth from RGB); RUN/perception.pt."""
     _train_frames(
         "perception", data, run, preset, seed, epochs, as_json,
-        object_views=object_views, init=str(init) if init else None, lr=lr,
+        object_views=object_views, near_views=near_views, init=str(init) if init else None,
+        lr=lr,
     )  # fmt: skip
 
 

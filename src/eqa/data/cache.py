@@ -9,7 +9,8 @@ chunk and a cache built from something else is rebuilt, never reused.
   eight directions (from a random one) whose view is open -> ``rgb`` (N, S, S, 3) uint8,
   ``seg`` (N, S, S) uint8 (semantic category), ``depth`` (N, S, S) float16 metres. Optionally a
   share of them look at a random object of the house instead (``object_views``), from a free
-  cell of its room between :data:`OBJECT_VIEW_RANGE` of its footprint.
+  cell of its room between :data:`OBJECT_VIEW_RANGE` of its footprint, and a share keep their
+  random heading even into a wall (``near_views``: the close range an agent sees).
 - VQA features: for every question, the frozen encoder's features of the last 5 frames of its
   expert path -> ``features`` (Q, 5, D) float32, rows in the order of ``meta.json``'s ``ids``.
 """
@@ -59,16 +60,31 @@ def _meta(folder: Path, key: dict) -> tuple[dict, bool]:
 
 
 def frame_poses(
-    folder, dataset: DatasetRecord, split: str, n: int, seed: int, object_views: float = 0.0
+    folder,
+    dataset: DatasetRecord,
+    split: str,
+    n: int,
+    seed: int,
+    object_views: float = 0.0,
+    near_views: float = 0.0,
 ) -> list[tuple[str, float, float, int, bool]]:
-    """``n`` free (house, x, y, heading, looks_at_object) in the split's houses, evenly spread.
+    """``n`` free (house, x, y, heading, keeps_heading) in the split's houses, evenly spread.
 
     A share ``object_views`` of each house's poses look at one of its objects (drawn uniformly
     over the objects, so small and rare ones get seen up close, as an agent sees its target);
-    the others are random (their heading is only where the open-view search starts).
+    a share ``near_views`` are random poses that keep their random heading, however close the
+    wall they face (as an agent sees when it walks up to a wall or an object); the others are
+    random (their heading is only where the open-view search starts). Object and near views
+    keep their heading.
     """
-    if not 0.0 <= object_views <= 1.0:
-        raise ValueError(f"object_views is a share of the frames in [0, 1], got {object_views}")
+    for name, share in (("object_views", object_views), ("near_views", near_views)):
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"{name} is a share of the frames in [0, 1], got {share}")
+    if object_views + near_views > 1.0:
+        raise ValueError(
+            f"object_views + near_views is at most 1 (they share the frames), got"
+            f" {object_views} + {near_views}"
+        )
     rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
     houses = dataset["splits"][split]
     per = [n // len(houses) + (1 if i < n % len(houses) else 0) for i in range(len(houses))]
@@ -80,9 +96,12 @@ def frame_poses(
         grid = OccupancyGrid(house)
         cells = np.argwhere(grid.free)
         n_obj = int(round(k * object_views)) if house.objects else 0
-        for i, j in cells[rng.integers(len(cells), size=k - n_obj)]:
+        n_near = min(int(round(k * near_views)), k - n_obj)
+        # The near views are the last random ones (the draws are those of a cache without them).
+        for m, (i, j) in enumerate(cells[rng.integers(len(cells), size=k - n_obj)]):
             x, y = grid.cell_to_world(int(i), int(j))
-            poses.append((hid, x, y, int(rng.integers(N_HEADINGS)), False))
+            near = m >= k - n_obj - n_near
+            poses.append((hid, x, y, int(rng.integers(N_HEADINGS)), near))
         for _ in range(n_obj):
             poses.append((hid, *_object_view(grid, house, rng), True))
     return poses
@@ -121,10 +140,12 @@ def build_frames(
     out,
     progress: Callable[[int], None] | None = None,
     object_views: float = 0.0,
+    near_views: float = 0.0,
 ) -> dict[str, np.ndarray]:
     """Render (or resume) the pretraining frames of ``split``; returns the memmaps.
 
-    ``object_views``: the share of frames that look at an object (:func:`frame_poses`).
+    ``object_views``: the share of frames that look at an object; ``near_views``: the share
+    that keep a random heading, wall or not (:func:`frame_poses`).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -139,6 +160,8 @@ def build_frames(
     if object_views:  # (absent from caches built before the option, which stay valid)
         key |= {"object_views": object_views, "object_view_range": list(OBJECT_VIEW_RANGE)}
         key["object_view_jitter"] = OBJECT_VIEW_JITTER
+    if near_views:
+        key["near_views"] = near_views
     meta, fresh = _meta(out, key)
     arrays = {
         "rgb": _open(out / "rgb.npy", (n, size, size, 3), np.uint8, fresh),
@@ -146,19 +169,19 @@ def build_frames(
         "depth": _open(out / "depth.npy", (n, size, size), np.float16, fresh),
     }
     if meta["done"] < n:
-        poses = frame_poses(data_dir, dataset, split, n, seed, object_views)
+        poses = frame_poses(data_dir, dataset, split, n, seed, object_views, near_views)
         with Renderer(size) as r:
             current = None
             for start in range(meta["done"], n, CHUNK):
                 for k in range(start, min(n, start + CHUNK)):
-                    hid, x, y, heading, at_object = poses[k]
+                    hid, x, y, heading, keep = poses[k]
                     if hid != current:
                         r.load(house_mesh(load_house(house_path(data_dir, dataset, hid))))
                         current = hid
                     # Random poses often stare at a wall from a few cm; turn until the view
                     # opens up (median depth >= MIN_VIEW_DEPTH), trying eight directions.
-                    # (An object view keeps its heading.)
-                    for turn in range(1 if at_object else 8):
+                    # (Object and near views keep their heading.)
+                    for turn in range(1 if keep else 8):
                         h = (heading + turn * N_HEADINGS // 8) % N_HEADINGS
                         f = r.render(x, y, h * 2 * math.pi / N_HEADINGS)
                         if np.median(f.depth) >= MIN_VIEW_DEPTH:

@@ -71,6 +71,10 @@ class CNNConfig:
     object_views: float = 0.0
     """Share of the train frames that look at a random object of their house from 0.3-2.5 m in
     its room (the rest are random views; val frames stay random, so mIoU stays comparable)."""
+    near_views: float = 0.0
+    """Share of the train frames that keep a random heading however close the wall they face
+    (random views turn until the view is open: a network trained on those alone places walls
+    and objects under 1 m about 0.6 m too far)."""
     init: str = ""
     """A checkpoint of the same kind (``cnn.pt`` or ``perception.pt``) whose weights the run
     starts from instead of a fresh initialisation: the run fine-tunes it."""
@@ -165,11 +169,12 @@ def train_cnn(
     r = ranks()  # torchrun: this rank's share of every batch (eqa.train.distributed)
     bar = (progress if r.main else None) or silent
 
-    def frames(split: str, n: int, seed: int, share: float = 0.0) -> dict[str, np.ndarray]:
+    def frames(split: str, n: int, seed: int, share=0.0, near=0.0) -> dict[str, np.ndarray]:
         with bar(f"render {split} frames", n) as adv:
             name = f"frames_{split}_{cfg.size}_{n}_{cfg.seed}" + (f"_obj{share:g}" if share else "")
+            name += f"_near{near:g}" if near else ""
             return build_frames(
-                data_dir, dataset, split, n, cfg.size, seed, cache / name, adv, share
+                data_dir, dataset, split, n, cfg.size, seed, cache / name, adv, share, near
             )
 
     gen = seed_everything(cfg.seed)  # rendering draws from its own generators, not torch's
@@ -177,7 +182,7 @@ def train_cnn(
     if cfg.init:  # before the frames are rendered: a wrong file fails at once
         load_weights(model, cfg.init, kind, f"eqa train {kind}")
     with r.main_first():  # rank 0 renders the frame caches, the others read them
-        train = frames("train", cfg.train_frames, cfg.seed, cfg.object_views)
+        train = frames("train", cfg.train_frames, cfg.seed, cfg.object_views, cfg.near_views)
         val = frames("val", cfg.val_frames, cfg.seed + 1)
     weight = class_weights(train["seg"], len(SEMANTIC_NAMES)) if cfg.balanced else None
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
