@@ -422,3 +422,90 @@ def test_with_core_share_the_goal_is_the_targets_core_not_a_short_smear(monkeypa
     assert _first_action(agent, m) == FORWARD  # the core's ring is 1 m ahead
     monkeypatch.setattr(modular, "CORE_SHARE", 0.95)
     assert _first_action(agent, m) == STOP  # 95% of the mass needs a smear cell too
+
+
+def test_with_approach_the_agent_walks_on_while_its_frame_shows_the_target_far(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import FORWARD, STOP, TURN_LEFT
+
+    # The agent stands in the ring of a short smear 0.3-0.4 m ahead (it would stop there).
+    m = _Map(origin=(0.0, 0.0), heading=N_HEADINGS // 4)
+    i0, j0 = (int(v) for v in m.cell(0.05, 0.05))
+    for di in range(-5, 26):
+        m.add(m.free, np.full(21, i0 + di), np.arange(j0 - 10, j0 + 11))
+    for di in (3, 4):
+        m.add(m.target, np.full(5, i0 + di), np.arange(j0 - 2, j0 + 3), 3.0)
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["sofa"]])
+    north = math.pi / 2
+    m.view = (2.0, north)  # but its frame shows the sofa 2 m ahead
+    assert _first_action(agent, m) == STOP  # off
+    monkeypatch.setattr(modular, "APPROACH_DEPTH", 0.8)
+    assert _first_action(agent, m) == FORWARD and m.approached == 1
+    m.view = (2.0, north + math.radians(30))  # off to the left: turn to it first
+    assert _first_action(agent, m) == TURN_LEFT
+    m.view = (0.7, north)  # at hand: stop, facing it
+    assert _first_action(agent, m) == STOP
+    m.view, m.approached = (2.0, north), modular.APPROACH_STEPS  # out of steps
+    assert _first_action(agent, m) == STOP
+    m.approached = 1
+    m.add(m.occupied, np.full(5, i0 + 4), np.arange(j0 - 2, j0 + 3), 10.0)  # a wall ahead
+    assert _first_action(agent, m) == STOP
+
+
+def test_the_sighting_is_the_targets_distance_and_bearing_in_the_frame():
+    from eqa.rollout.modular import _rays
+
+    agent = ModularAgent(TruePerception())
+    h, w = 30, 40
+    right, _ = _rays(h, w)
+    depth = np.full((h, w), 3.0, np.float32)
+    mask = np.zeros((h, w), bool)
+    assert agent._sighting(depth, mask, right, 0) is None  # nothing in view
+    mask[10:20, 30:34] = True  # right of centre, 2 m
+    depth[mask] = 2.0
+    dist, bearing = agent._sighting(depth, mask, right, N_HEADINGS // 4)
+    r = right[0, 30:34]
+    assert dist == pytest.approx(float(np.median(2.0 * np.sqrt(1 + r**2))))
+    assert math.pi / 2 - math.radians(30) < bearing < math.pi / 2 - math.radians(10)
+
+
+def test_floor_contact_puts_what_stands_on_the_floor_where_the_floor_ends(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.rollout.modular import _contact, _rays
+
+    # An 80 x 80 frame: the floor fills the rows from 70 down, a sofa stands in columns 35-44
+    # just above it, a wall around it; the depth (a network's, too far) says 3.5 m everywhere.
+    # The floor's far edge at row 70 is camera_height / tan(angle below the horizon) away.
+    h = w = 80
+    right, up = _rays(h, w)
+    floor = np.zeros((h, w), bool)
+    floor[70:] = True
+    floor[75, 10] = False  # a stray pixel is no contact
+    mask = np.zeros((h, w), bool)
+    mask[50:70, 35:45] = True
+    depth = np.full((h, w), 3.5, np.float32)
+    edge = (1 - 2 * 70 / h) * math.tan(math.radians(30))  # the ray between rows 69 and 70
+    at = 1.0 / -edge
+    dist, low = _contact(floor, up[:, 0], right[0])
+    assert dist[40] == pytest.approx(at * math.sqrt(1 + right[0, 40] ** 2))
+    assert (low == 69).all()
+    floor[:, 0] = True  # a column of floor up to the horizon and above: no contact
+    assert not np.isfinite(_contact(floor, up[:, 0], right[0])[0][0])
+
+    def mapped(on: bool) -> tuple[float, float]:
+        """How far ahead (m) the wall's nearest and the sofa's mean cells lie, facing north."""
+        monkeypatch.setattr(modular, "FLOOR_CONTACT", on)
+        m = _Map(origin=(0.0, 0.0))
+        ModularAgent._integrate(m, depth, mask, floor, right, up, 0.0, 0.0, N_HEADINGS // 4)
+        ai = m.cell(0.0, 0.0)[0]
+        wall = (np.nonzero(m.occupied)[0].min() - ai) * CELL
+        ti, _ = np.nonzero(m.target)
+        return float(wall), float(
+            np.average(ti, weights=m.target[np.nonzero(m.target)]) - ai
+        ) * CELL
+
+    wall, sofa = mapped(False)
+    assert wall > 3.0 and sofa > 3.0  # where the depth says
+    wall, sofa = mapped(True)
+    assert wall == pytest.approx(at, abs=0.2) and sofa == pytest.approx(at, abs=0.2)

@@ -122,6 +122,18 @@ RELATE_RADIUS = 1.0
 # region). Val, all 67 houses, Modular-CNN, 0.7: accuracy +2.0 / +0.7 / +1.7 points, d_T -0.06
 # / -0.11 / -0.07 m, but %stop -5 / -6 / -5 (README "What we tried" item 5).
 CORE_SHARE = 1.0
+# At the goal, before it stops, the agent walks on toward the target while its last frame shows
+# at least TARGET_PIXELS of it farther than APPROACH_DEPTH (m, the median horizontal distance of
+# those pixels), for at most APPROACH_STEPS actions (0: off). The goal ring is drawn around
+# mapped cells, and a short depth maps far views short; the frame in front of the agent says
+# whether the object is really at hand.
+APPROACH_DEPTH = 0.0
+APPROACH_STEPS = 10
+# The floor is flat and the camera's height known, so where a column's floor ends under what
+# stands on it gives that thing's distance exactly, whatever the predicted depth says. With
+# FLOOR_CONTACT, each column's obstacle (and a target pixel's depth, where the target is what
+# stands there) is put no farther than that contact.
+FLOOR_CONTACT = False
 
 
 def question_relation(program: list[dict]) -> str | None:
@@ -290,6 +302,8 @@ class _Map:
     heading: int = 0  # at the spawn
     goal: tuple[int, int] | None = None  # the frontier cell being explored toward
     stuck: int = 0  # bumps since the target was mapped
+    view: tuple[float, float] | None = None  # the last frame's target: distance (m), bearing
+    approached: int = 0  # actions taken by the approach (APPROACH_DEPTH)
     box: list = field(default_factory=lambda: [MAP_CELLS, -1, MAP_CELLS, -1])  # i0 i1 j0 j1 seen
 
     def cell(self, x, y):
@@ -354,6 +368,27 @@ def _core(target: np.ndarray, share: float) -> np.ndarray:
     return core
 
 
+def _contact(floor: np.ndarray, up: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per column, the horizontal distance (m) at which the floor meets what stands on it.
+
+    The lowest row of each column's lowest two non-floor pixels in a row (one stray pixel is
+    not a contact) and, where the floor shows below it, the floor's distance at the boundary
+    (rows ``up`` per metre of depth, columns ``right``; the camera at AGENT.camera_height over a
+    flat floor). Where no floor shows below it, the bottom edge's distance: a bound. Infinite
+    where the floor runs up to the horizon. Returns the distances and the rows.
+    """
+    h = floor.shape[0]
+    pair = ~floor[1:] & ~floor[:-1]  # row r + 1 and the one above it are not floor
+    has = pair.any(0)
+    low = h - 1 - np.argmax(pair[::-1], axis=0)  # the lowest such row r + 1
+    step = up[0] - up[1] if h > 1 else 0.0
+    edge = up[np.minimum(low, h - 1)] - step / 2  # the ray at the pixel's lower edge
+    dist = np.where(
+        has & (edge < 0), AGENT.camera_height / np.maximum(-edge, 1e-6), np.inf
+    ) * np.sqrt(1.0 + right**2)
+    return dist, low
+
+
 def _off_heading(bearing, hd: int):
     """Signed angle (radians, in [-pi, pi)) from heading index ``hd`` to ``bearing``."""
     return (bearing - hd * 2 * math.pi / N_HEADINGS + math.pi) % (2 * math.pi) - math.pi
@@ -413,6 +448,8 @@ class ModularAgent(Agent):
             m.seen += 1
             unsure = weak[k] if FALLBACK_AFTER and weak is not None else None
             self._integrate(m, depth[k], mask[k], floor[k], right, up, x, y, hd, unsure)
+            if APPROACH_DEPTH:
+                m.view = self._sighting(depth[k], mask[k], right, hd)
             if RELATE_FACE and self.relations[i]:
                 self._others(m, self.categories[i], depth[k], labels[k], right, x, y, hd)
             if LURE and self.affinity is not None and self.categories[i] >= 0:
@@ -445,6 +482,15 @@ class ModularAgent(Agent):
         # Free space: each column's ray up to its nearest body-height pixels (the HIT_PIXELS-th
         # nearest, so that one wrong depth does not close a column), or the range.
         hit = np.partition(np.where(body, planar, np.inf), HIT_PIXELS - 1, axis=0)[HIT_PIXELS - 1]
+        if FLOOR_CONTACT:
+            contact, low = _contact(floor, up[:, 0], right[0])
+            hit = np.minimum(hit, contact)
+            cols_ = np.arange(depth.shape[1])
+            on = np.isfinite(contact) & mask[np.minimum(low, depth.shape[0] - 1), cols_]
+            fix = mask & on[None, :]  # target pixels of columns where the target meets the floor
+            z = np.where(fix, contact[None, :] / np.sqrt(1.0 + right**2), z)
+            planar = z * np.sqrt(1.0 + right**2)
+            near = planar < MAX_RANGE
         reach = np.minimum(hit, MAX_RANGE)
         cols = np.arange(depth.shape[1])
         steps = np.arange(0.0, MAX_RANGE, CELL / 2)
@@ -471,6 +517,15 @@ class ModularAgent(Agent):
             m.add(m.weak, *m.landing(x, y, c, s, z[unsure], right[unsure]))
         ai, aj = m.cell(np.array([x]), np.array([y]))
         m.add(m.free, ai, aj, 5.0)
+
+    def _sighting(self, depth, mask, right, hd) -> tuple[float, float] | None:
+        """Median horizontal distance (m) and mean bearing of a frame's target pixels, if any."""
+        tgt = mask & np.isfinite(depth)
+        if tgt.sum() < self.perception.min_pixels:
+            return None
+        r = right[tgt]
+        planar = float(np.median(depth[tgt] * np.sqrt(1.0 + r**2)))
+        return planar, hd * 2 * math.pi / N_HEADINGS - float(np.mean(np.arctan(r)))
 
     @staticmethod
     def _others(m: _Map, category: int, depth, cats, right, x, y, hd) -> None:
@@ -530,7 +585,13 @@ class ModularAgent(Agent):
             goal = ndimage.binary_dilation(_core(target, CORE_SHARE), iterations=r) & ~blocked
             ti, tj = np.nonzero(tgt)
             near = np.hypot(ti - ai, tj - aj).min() * CELL <= STUCK_RADIUS
-            if goal[ai, aj] or (near and m.stuck >= STUCK_BUMPS):
+            if goal[ai, aj] or (near and m.stuck >= STUCK_BUMPS) or m.approached:
+                if APPROACH_DEPTH:
+                    step = self._approach(m, local)
+                    if step is not None:
+                        return step
+                    if m.view is not None:
+                        return self._face(m.view[1], hd)
                 wts = target[ti, tj]
                 ci, cj = np.average(ti, weights=wts), np.average(tj, weights=wts)
                 if RELATE_FACE and self.relations[i] and m.others is not None:
@@ -545,6 +606,26 @@ class ModularAgent(Agent):
         if not frontier.any():
             return STOP
         return self._explore(local, frontier)
+
+    @staticmethod
+    def _approach(m: _Map, local: _Local) -> int | None:
+        """A step toward the target in view while it stands farther than APPROACH_DEPTH."""
+        if m.view is None or m.view[0] <= APPROACH_DEPTH or m.approached >= APPROACH_STEPS:
+            return None
+        diff = _off_heading(m.view[1], local.hd)
+        if abs(diff) > FACE_TOLERANCE * 2:
+            step = TURN_LEFT if diff > 0 else TURN_RIGHT
+        else:
+            yaw = local.hd * 2 * math.pi / N_HEADINGS
+            reach = AGENT.forward_step + AGENT.radius
+            i, j = m.cell(local.x + reach * math.cos(yaw), local.y + reach * math.sin(yaw))
+            i, j = int(i) - local.win[0].start, int(j) - local.win[1].start
+            inside = 0 <= i < local.blocked.shape[0] and 0 <= j < local.blocked.shape[1]
+            if inside and local.blocked[i, j]:
+                return None
+            step = FORWARD
+        m.approached += 1
+        return step
 
     @staticmethod
     def _explore(local: _Local, frontier) -> int:
