@@ -11,13 +11,16 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
 Each ``--set`` patches constants of eqa.rollout.modular for one run; each ``--confidence`` is a
 run of Modular-CNN at that target probability (for the categories without a threshold of their
 own); ``--seg`` makes Modular-CNN take its segmentation from another perception network and its
-depth from ``--ckpt``'s; ``--thresholds`` gives Modular-CNN per-category target thresholds (a
-JSON file of category names, from ``bench/perception_detect.py --calibrate``); ``--nav-vqa`` (a
-``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same episodes once more, answered by that
-answerer. Prints accuracy, d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted
-val split, answered by the shipped VQA, then the accuracy per question type. One process, one
-core (two runs side by side do not slow each other): about 90 s per run of 5 houses for
-Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 17 minutes).
+depth from ``--ckpt``'s; ``--depth-from`` and ``--floor-from`` swap in the render's depth
+(everywhere, at its target pixels or elsewhere) and floor mask (what their errors cost);
+``--thresholds`` gives Modular-CNN per-category target thresholds (a JSON file of category
+names, from ``bench/perception_detect.py --calibrate``); ``--nav-vqa`` (a ``vqa-nav.pt`` from
+``eqa train vqa-nav``) prints the same episodes once more, answered by that answerer. Prints
+accuracy, d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted val split,
+answered by the shipped VQA, then the accuracy per question type. One process, one core (two
+runs side by side do not slow each other): about 90 s per run of 5 houses for Modular-True,
+about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 11 minutes on this workplace's
+machine).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from eqa.evaluate.nav import aggregate
@@ -40,13 +44,21 @@ from modular_common import parser, patch, val_houses, worker
 
 
 class _Hybrid:
-    """Depth (and floor) from one perception network, the target mask and labels from another."""
+    """Modular-CNN's perception with parts swapped: another network's segmentation, or the
+    render's depth or floor.
 
-    name, needs_semantic, min_pixels = "hybrid", False, modular.TARGET_PIXELS
+    ``seg_from``: the network whose target mask, labels (and, unless swapped, depth and floor)
+    are used; ``depth``: the render's depth at every pixel (``true``), at the network's target
+    pixels only (``true-target``) or at all others (``true-rest``), else the network's
+    (``net``); ``floor``: the floor mask from the render (``true``) or the network (``net``).
+    """
 
-    def __init__(self, depth_from: modular.CnnPerception, seg_ckpt: str):
-        self.depth_from = depth_from
-        self.seg_from = modular.CnnPerception(load_perception(seg_ckpt))
+    name, min_pixels = "hybrid", modular.TARGET_PIXELS
+
+    def __init__(self, seg_from: modular.CnnPerception, depth: str = "net", floor: str = "net"):
+        self.seg_from, self.depth, self.floor = seg_from, depth, floor
+        self.truth = modular.TruePerception()
+        self.needs_semantic = depth != "net" or floor != "net"
 
     @property
     def confidence(self) -> float:
@@ -65,8 +77,17 @@ class _Hybrid:
         self.seg_from.thresholds = value
 
     def __call__(self, frames: list, categories: list[int]):
-        depth, _, floor, _, _ = self.depth_from(frames, categories)
-        _, mask, _, cats, weak = self.seg_from(frames, categories)
+        depth, mask, floor, cats, weak = self.seg_from(frames, categories)
+        if self.needs_semantic:
+            true_depth, _, true_floor, _, _ = self.truth(frames, categories)
+            if self.depth == "true":
+                depth = true_depth
+            elif self.depth == "true-target":
+                depth = np.where(mask, true_depth, depth)
+            elif self.depth == "true-rest":
+                depth = np.where(mask, depth, true_depth)
+            if self.floor == "true":
+                floor = true_floor
         return depth, mask, floor, cats, weak
 
 
@@ -75,6 +96,19 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], help="JSON of constants to patch")
     ap.add_argument("--confidence", type=float, nargs="*", default=[])
     ap.add_argument("--seg", help="a perception.pt whose segmentation Modular-CNN uses")
+    ap.add_argument(
+        "--depth-from",
+        choices=("net", "true", "true-target", "true-rest"),
+        default="net",
+        help="Modular-CNN's depth: its network's, or the render's at every pixel, at the"
+        " network's target pixels only, or at all others",
+    )
+    ap.add_argument(
+        "--floor-from",
+        choices=("net", "true"),
+        default="net",
+        help="Modular-CNN's floor mask (never an obstacle): its network's or the render's",
+    )
     ap.add_argument(
         "--thresholds",
         help="JSON {category: probability}: Modular-CNN's per-category target thresholds"
@@ -93,8 +127,11 @@ def main() -> None:
     for kind, v in runs:
         before = patch(v) if kind == "set" else {}
         w._perceptions.pop(args.row, None)
-        if args.seg and args.row == "Modular-CNN":
-            w._perceptions[args.row] = _Hybrid(w.perception(args.row), args.seg)
+        swapped = args.seg or args.depth_from != "net" or args.floor_from != "net"
+        if swapped and args.row == "Modular-CNN":
+            net = modular.CnnPerception(load_perception(args.seg)) if args.seg else None
+            net = net or w.perception(args.row)
+            w._perceptions[args.row] = _Hybrid(net, args.depth_from, args.floor_from)
         if args.thresholds and args.row == "Modular-CNN":
             named = json.loads(Path(args.thresholds).read_text())
             w.perception(args.row).thresholds = {SEMANTIC_ID[k]: t for k, t in named.items()}
