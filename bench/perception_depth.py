@@ -4,14 +4,18 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
 
     .venv/bin/python bench/perception_depth.py src/eqa/checkpoints/cpu/perception.pt
     .venv/bin/python bench/perception_depth.py --near A/perception.pt B/perception.pt
+    .venv/bin/python bench/perception_depth.py --near --by-prediction A/perception.pt
 
-Renders (or reads) 1,000 val frames of ``--data`` (``data/eqa-v1/cache/frames_val_160_1000_1``,
-the open views the training's val frames are; with ``--near``, ``..._near1``: every frame keeps
-its random heading, walls up close included, as an agent sees them) and prints, per band of
-true distance, the share of pixels in it, the mean signed error (prediction minus truth: above
-zero, too far), the mean absolute error and the mean error relative to the distance; for all
-pixels and for those of objects. The truth is the render's depth at the pixel the head
-predicts for (not pooled over the stride). One core, about a minute a network.
+Renders (or reads) 1,000 val frames of ``--data``, drawn with seed 1 (``data/eqa-v1/cache/
+depth_val_160_1000``: open views, as the training's val frames are; with ``--near``,
+``depth_val_160_1000_near``: every frame keeps its random heading, walls up close included, as
+an agent sees them) and prints, per band of true distance, the share of pixels in it, the mean
+signed error (prediction minus truth: above zero, too far), the mean absolute error and the
+mean error relative to the distance; for all pixels and for those of objects. The truth is the
+render's depth at the pixel the head predicts for (not pooled over the stride).
+``--by-prediction`` also prints, per 0.25 m band of predicted distance, the share of pixels and
+the true distance's median and 10th / 90th percentiles (what a prediction there means). One
+core, about a minute a network.
 """
 
 from __future__ import annotations
@@ -53,11 +57,12 @@ def main() -> None:
     ap.add_argument("ckpt", nargs="+", help="perception.pt files")
     ap.add_argument("--data", default="data/eqa-v1")
     ap.add_argument("--near", action="store_true", help="frames that keep their random heading")
+    ap.add_argument("--by-prediction", action="store_true", help="truth per predicted band too")
     args = ap.parse_args()
     torch.set_num_threads(1)
     data = Path(args.data)
     ds = load_dataset(data)
-    name = "frames_val_160_1000_1" + ("_near1" if args.near else "")
+    name = "depth_val_160_1000" + ("_near" if args.near else "")  # not a training run's cache
     arrays = build_frames(data, ds, "val", 1000, 160, 1, data / "cache" / name, None, 0.0,
                           1.0 if args.near else 0.0)  # fmt: skip
     for ck in args.ckpt:
@@ -75,6 +80,17 @@ def main() -> None:
                     f" {(e / true[m]).mean():+7.2f}"
                 )
             print(f"  {lo}-{hi} m    {cells[0]} |         {cells[1]}")
+        if args.by_prediction:
+            pred = err + true
+            print(f"  {'predicted':12s} {'pixels':>7s} {'median':>7s} {'p10':>6s} {'p90':>6s}")
+            for lo in np.arange(0.0, 6.0, 0.25):
+                t = true[(pred >= lo) & (pred < lo + 0.25)]
+                if len(t) < 100:
+                    continue
+                p10, p50, p90 = np.percentile(t, [10, 50, 90])
+                share = 100 * len(t) / len(true)
+                band = f"{lo:4.2f}-{lo + 0.25:4.2f} m"
+                print(f"  {band}  {share:6.1f}% {p50:7.2f} {p10:6.2f} {p90:6.2f}")
 
 
 if __name__ == "__main__":

@@ -122,17 +122,18 @@ RELATE_RADIUS = 1.0
 # region). Val, all 67 houses, Modular-CNN, 0.7: accuracy +2.0 / +0.7 / +1.7 points, d_T -0.06
 # / -0.11 / -0.07 m, but %stop -5 / -6 / -5 (README "What we tried" item 5).
 CORE_SHARE = 1.0
-# At the goal, before it stops, the agent walks on toward the target while its last frame shows
-# at least TARGET_PIXELS of it farther than APPROACH_DEPTH (m, the median horizontal distance of
-# those pixels), for at most APPROACH_STEPS actions (0: off). The goal ring is drawn around
-# mapped cells, and a short depth maps far views short; the frame in front of the agent says
-# whether the object is really at hand.
+# Measured, off: at the goal, before it stops, the agent walks on toward the target while its
+# last frame shows at least TARGET_PIXELS of it farther than APPROACH_DEPTH (m, the median
+# horizontal distance of those pixels), for at most APPROACH_STEPS actions (0: off). Val houses
+# 0-26, Modular-CNN, 0.8: d_T 0.70 / 2.07 / 4.31 -> 0.65 / 1.92 / 4.23 m, accuracy within
+# noise (the stops it brings nearer answer no better; README "What we tried" item 5).
 APPROACH_DEPTH = 0.0
 APPROACH_STEPS = 10
-# The floor is flat and the camera's height known, so where a column's floor ends under what
-# stands on it gives that thing's distance exactly, whatever the predicted depth says. With
-# FLOOR_CONTACT, each column's obstacle (and a target pixel's depth, where the target is what
-# stands there) is put no farther than that contact.
+# Measured, off: the floor is flat and the camera's height known, so where a column's floor
+# ends under what stands on it gives that thing's distance, whatever the predicted depth says.
+# With FLOOR_CONTACT, each column's obstacle (and a target pixel's depth, where the target is
+# what stands there) is put no farther than that contact. Val houses 0-26, Modular-CNN: d_T
+# 0.66 / 2.09 / 4.51 m, accuracy within noise: no gain (README "What we tried" item 5).
 FLOOR_CONTACT = False
 
 
