@@ -400,6 +400,21 @@ def test_the_targets_core_takes_the_largest_cells():
     assert not _core(np.zeros((2, 2), np.float32), 0.5).any()
 
 
+def _smear(half_width: int) -> tuple[_Map, ModularAgent, int, int]:
+    """Open floor, the agent at its spawn facing north, a sofa's few target pixels mapped
+    0.3-0.4 m ahead (2 * half_width + 1 cells wide); the map, the agent and the spawn's cell."""
+    m = _Map(origin=(0.0, 0.0), heading=N_HEADINGS // 4)
+    i0, j0 = (int(v) for v in m.cell(0.05, 0.05))
+    for di in range(-5, 26):
+        m.add(m.free, np.full(21, i0 + di), np.arange(j0 - 10, j0 + 11))
+    cols = np.arange(j0 - half_width, j0 + half_width + 1)
+    for di in (3, 4):
+        m.add(m.target, np.full(len(cols), i0 + di), cols, 3.0)
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["sofa"]])
+    return m, agent, i0, j0
+
+
 def test_with_core_share_the_goal_is_the_targets_core_not_a_short_smear(monkeypatch):
     from eqa.rollout import modular
     from eqa.sim.agent import FORWARD, STOP
@@ -407,15 +422,8 @@ def test_with_core_share_the_goal_is_the_targets_core_not_a_short_smear(monkeypa
     # Open floor; the agent at its spawn facing north. A predicted depth that fell short left a
     # smear of a few target pixels 0.3-0.4 m ahead; the object's near views put 200 pixels in
     # one cell 1.5 m ahead.
-    m = _Map(origin=(0.0, 0.0), heading=N_HEADINGS // 4)
-    i0, j0 = (int(v) for v in m.cell(0.05, 0.05))
-    for di in range(-5, 26):
-        m.add(m.free, np.full(21, i0 + di), np.arange(j0 - 10, j0 + 11))
-    for di in (3, 4):
-        m.add(m.target, np.full(3, i0 + di), np.arange(j0 - 1, j0 + 2), 3.0)
+    m, agent, i0, j0 = _smear(half_width=1)
     m.add(m.target, np.array([i0 + 15]), np.array([j0]), 200.0)
-    agent = ModularAgent(TruePerception())
-    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["sofa"]])
 
     assert _first_action(agent, m) == STOP  # every target cell is a goal: the smear's ring
     monkeypatch.setattr(modular, "CORE_SHARE", 0.7)
@@ -429,14 +437,7 @@ def test_with_approach_the_agent_walks_on_while_its_frame_shows_the_target_far(m
     from eqa.sim.agent import FORWARD, STOP, TURN_LEFT
 
     # The agent stands in the ring of a short smear 0.3-0.4 m ahead (it would stop there).
-    m = _Map(origin=(0.0, 0.0), heading=N_HEADINGS // 4)
-    i0, j0 = (int(v) for v in m.cell(0.05, 0.05))
-    for di in range(-5, 26):
-        m.add(m.free, np.full(21, i0 + di), np.arange(j0 - 10, j0 + 11))
-    for di in (3, 4):
-        m.add(m.target, np.full(5, i0 + di), np.arange(j0 - 2, j0 + 3), 3.0)
-    agent = ModularAgent(TruePerception())
-    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["sofa"]])
+    m, agent, i0, j0 = _smear(half_width=2)
     north = math.pi / 2
     m.view = (2.0, north)  # but its frame shows the sofa 2 m ahead
     assert _first_action(agent, m) == STOP  # off
