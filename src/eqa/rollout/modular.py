@@ -483,17 +483,16 @@ class ModularAgent(Agent):
         # Free space: each column's ray up to its nearest body-height pixels (the HIT_PIXELS-th
         # nearest, so that one wrong depth does not close a column), or the range.
         hit = np.partition(np.where(body, planar, np.inf), HIT_PIXELS - 1, axis=0)[HIT_PIXELS - 1]
+        cols = np.arange(depth.shape[1])
         if FLOOR_CONTACT:
             contact, low = _contact(floor, up[:, 0], right[0])
             hit = np.minimum(hit, contact)
-            cols_ = np.arange(depth.shape[1])
-            on = np.isfinite(contact) & mask[np.minimum(low, depth.shape[0] - 1), cols_]
+            on = np.isfinite(contact) & mask[low, cols]
             fix = mask & on[None, :]  # target pixels of columns where the target meets the floor
             z = np.where(fix, contact[None, :] / np.sqrt(1.0 + right**2), z)
             planar = z * np.sqrt(1.0 + right**2)
             near = planar < MAX_RANGE
         reach = np.minimum(hit, MAX_RANGE)
-        cols = np.arange(depth.shape[1])
         steps = np.arange(0.0, MAX_RANGE, CELL / 2)
         ok = steps[None, :] < reach[:, None] - CELL
         col_right = right[0, cols]
