@@ -47,37 +47,50 @@ class _Hybrid:
     """Modular-CNN's perception with parts swapped: another network's segmentation, or the
     render's depth or floor.
 
-    ``seg_from``: the network whose target mask, labels (and, unless swapped, depth and floor)
-    are used; ``depth``: the render's depth at every pixel (``true``), at the network's target
-    pixels only (``true-target``) or at all others (``true-rest``), else the network's
-    (``net``); ``floor``: the floor mask from the render (``true``) or the network (``net``).
+    ``net``: the network whose depth and floor (unless swapped) are used, and its target mask
+    and labels unless ``seg_from`` (another network) gives them; ``depth``: the render's depth
+    at every pixel (``true``), at the target pixels only (``true-target``) or at all others
+    (``true-rest``), else the network's (``net``); ``floor``: the floor mask from the render
+    (``true``) or the network (``net``).
     """
 
     name, min_pixels = "hybrid", modular.TARGET_PIXELS
 
-    def __init__(self, seg_from: modular.CnnPerception, depth: str = "net", floor: str = "net"):
-        self.seg_from, self.depth, self.floor = seg_from, depth, floor
+    def __init__(
+        self,
+        net: modular.CnnPerception,
+        seg_from: modular.CnnPerception | None = None,
+        depth: str = "net",
+        floor: str = "net",
+    ):
+        self.net, self.seg_from, self.depth, self.floor = net, seg_from, depth, floor
         self.truth = modular.TruePerception()
         self.needs_semantic = depth != "net" or floor != "net"
 
     @property
+    def _seg(self) -> modular.CnnPerception:
+        return self.seg_from or self.net
+
+    @property
     def confidence(self) -> float:
-        return self.seg_from.confidence
+        return self._seg.confidence
 
     @confidence.setter
     def confidence(self, value: float) -> None:
-        self.seg_from.confidence = value
+        self._seg.confidence = value
 
     @property
     def thresholds(self) -> dict[int, float]:
-        return self.seg_from.thresholds
+        return self._seg.thresholds
 
     @thresholds.setter
     def thresholds(self, value: dict[int, float]) -> None:
-        self.seg_from.thresholds = value
+        self._seg.thresholds = value
 
     def __call__(self, frames: list, categories: list[int]):
-        depth, mask, floor, cats, weak = self.seg_from(frames, categories)
+        depth, mask, floor, cats, weak = self.net(frames, categories)
+        if self.seg_from is not None:
+            _, mask, _, cats, weak = self.seg_from(frames, categories)
         if self.needs_semantic:
             true_depth, _, true_floor, _, _ = self.truth(frames, categories)
             if self.depth == "true":
@@ -129,9 +142,9 @@ def main() -> None:
         w._perceptions.pop(args.row, None)
         swapped = args.seg or args.depth_from != "net" or args.floor_from != "net"
         if swapped and args.row == "Modular-CNN":
-            net = modular.CnnPerception(load_perception(args.seg)) if args.seg else None
-            net = net or w.perception(args.row)
-            w._perceptions[args.row] = _Hybrid(net, args.depth_from, args.floor_from)
+            seg = modular.CnnPerception(load_perception(args.seg)) if args.seg else None
+            hybrid = _Hybrid(w.perception(args.row), seg, args.depth_from, args.floor_from)
+            w._perceptions[args.row] = hybrid
         if args.thresholds and args.row == "Modular-CNN":
             named = json.loads(Path(args.thresholds).read_text())
             w.perception(args.row).thresholds = {SEMANTIC_ID[k]: t for k, t in named.items()}
