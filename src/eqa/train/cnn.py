@@ -74,7 +74,7 @@ class CNNConfig:
     near_views: float = 0.0
     """Share of the train frames that keep a random heading however close the wall they face
     (random views turn until the view is open: a network trained on those alone places walls
-    and objects under 1 m about 0.6 m too far)."""
+    and objects under 1 m 0.6-1.0 m too far: bench/perception_depth.py)."""
     init: str = ""
     """A checkpoint of the same kind (``cnn.pt`` or ``perception.pt``) whose weights the run
     starts from instead of a fresh initialisation: the run fine-tunes it."""
