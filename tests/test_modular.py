@@ -254,6 +254,68 @@ def test_perception_fine_tunes_from_init_and_refuses_another_kind(tiny, tiny_run
     assert all(torch.equal(v, weights(again)[k]) for k, v in weights(first).items())
 
 
+def test_context_lets_a_pixel_see_the_whole_frame_and_is_rebuilt_from_its_checkpoint(
+    tiny, tmp_path
+):
+    import torch
+
+    from eqa.models.checkpoint import load_checkpoint, load_perception
+    from eqa.models.perception import PerceptionNet
+
+    torch.manual_seed(0)
+    frame = torch.rand(1, 3, 160, 160)
+    floor = frame.clone()
+    floor[..., 140:, :] = 0.2  # the bottom rows change: a bare wall up close or a room
+    for context, reaches in ((False, False), (True, True)):
+        net = PerceptionNet(5, context=context).eval()
+        with torch.no_grad():
+            top = [net(x)["depth"][0, :10] for x in (frame, floor)]
+        assert (not torch.equal(*top)) == reaches  # the top rows see the bottom's change
+    # `--context --depth-loss log_l1` train, and the checkpoint rebuilds the same network.
+    from typer.testing import CliRunner
+
+    from eqa.cli.main import app
+
+    run = tmp_path / "ctx"
+    args = ["train", "perception", "--data", str(tiny), "--run", str(run), "--preset", "tiny"]
+    r = CliRunner().invoke(app, [*args, "--context", "--depth-loss", "log_l1"])
+    assert r.exit_code == 0, r.output
+    ck = load_checkpoint(run / "perception.pt")
+    assert ck["config"]["context"] and ck["config"]["depth_loss"] == "log_l1"
+    net = load_perception(run / "perception.pt")
+    assert net.context is not None and net(frame[:, :, :80, :80])["depth"].shape == (1, 40, 40)
+    r = CliRunner().invoke(app, [*args, "--depth-loss", "l2"])
+    assert r.exit_code != 0 and "smooth_l1, log_l1" in r.output
+
+
+def test_log_depth_loss_weighs_an_error_by_its_share_of_the_distance():
+    import torch
+
+    from eqa.train import cnn
+    from eqa.train.common import make_config
+
+    cfg = make_config(cnn.CNNConfig, "tiny", "perception", depth_loss="log_l1")
+    plain = make_config(cnn.CNNConfig, "tiny", "perception")
+
+    class Fixed(torch.nn.Module):  # predicts 1.5 m where the truth is 1 m, 15 m where 10 m
+        def forward(self, rgb):
+            return {
+                "seg": torch.zeros(1, 2, 1, 2),
+                "depth": torch.tensor([[[1.5, 15.0]]]),
+                "rgb": torch.zeros(1, 3, 1, 2),
+            }
+
+    rgb, seg = torch.zeros(1, 3, 2, 4), torch.zeros(1, 1, 2, dtype=torch.long)
+    # each case has one wrong pixel of two: 50% too far at 1 m, or at 10 m
+    near_loss = cnn.losses(Fixed(), rgb, seg, torch.tensor([[[1.0, 15.0]]]), cfg)["depth"]
+    far_loss = cnn.losses(Fixed(), rgb, seg, torch.tensor([[[1.5, 10.0]]]), cfg)["depth"]
+    assert torch.isclose(near_loss, far_loss)
+    assert near_loss.item() == pytest.approx(0.5 * torch.log(torch.tensor(1.5)).item())
+    near_plain = cnn.losses(Fixed(), rgb, seg, torch.tensor([[[1.0, 15.0]]]), plain)["depth"]
+    far_plain = cnn.losses(Fixed(), rgb, seg, torch.tensor([[[1.5, 10.0]]]), plain)["depth"]
+    assert far_plain > 5 * near_plain  # in metres the far error is what counts
+
+
 def _corridor() -> tuple[_Map, int, int]:
     """A map of an east-west corridor around the spawn, open at both ends, whose west end is
     one cell nearer; and the spawn's cell."""

@@ -92,6 +92,17 @@ def perception(
         dir_okay=False,
         help="Fine-tune this perception.pt instead of training from scratch.",
     ),
+    context: bool | None = typer.Option(
+        None,
+        "--context/--no-context",
+        help="Give the deepest stage the whole frame's features and each row's height"
+        " (override the preset).",
+    ),
+    depth_loss: str | None = typer.Option(
+        None,
+        "--depth-loss",
+        help="smooth_l1 (on metres) or log_l1 (on log depth); override the preset.",
+    ),
     lr: float | None = typer.Option(None, "--lr", min=0.0, help="Override the preset."),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
@@ -99,7 +110,7 @@ def perception(
     _train_frames(
         "perception", data, run, preset, seed, epochs, as_json,
         object_views=object_views, near_views=near_views, init=str(init) if init else None,
-        lr=lr,
+        lr=lr, context=context, depth_loss=depth_loss,
     )  # fmt: skip
 
 

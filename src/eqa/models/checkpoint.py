@@ -163,7 +163,8 @@ def load_perception(path) -> PerceptionNet:
     """The modular navigator's trained perception network, frozen, in eval mode."""
     ck = load_checkpoint(path)
     _expect(path, ck, ("perception",))
-    model = PerceptionNet(len(SEMANTIC_NAMES))
+    context = bool((ck.get("config") or {}).get("context", False))
+    model = PerceptionNet(len(SEMANTIC_NAMES), context=context)
     _load_state(path, model, ck["model"], "eqa train perception")
     model.eval()
     for p in model.parameters():

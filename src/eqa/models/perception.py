@@ -8,6 +8,12 @@ convolutions (16, 32, 64, 96 channels, BatchNorm, ReLU), a decoder that upsample
 skip connections (one 3x3 refinement at 1/4 resolution), and the same three heads as the
 multitask CNN (semantic logits, depth in metres, RGB), predicting at ``1 / OUTPUT_STRIDE`` of the
 input, so that it trains with the same losses, data and metrics (``eqa train perception``).
+
+With ``context`` the deepest stage also gets the whole frame's mean features and each row's
+height in the frame (a 1x1 convolution of both, added to its lateral). Without it a pixel sees
+about 90 px of the 160 px frame, so a bare wall up close looks like a wall across a room
+(``bench/perception_depth.py``); a frame's bottom rows showing floor or not, and the row a pixel
+is on, are what tell the two apart.
 """
 
 from __future__ import annotations
@@ -35,13 +41,14 @@ def _stage(c_in: int, c_out: int) -> nn.Sequential:
 class PerceptionNet(nn.Module):
     """RGB (B, 3, H, W) in [0, 1] -> seg logits, depth and RGB at (H, W) / OUTPUT_STRIDE."""
 
-    def __init__(self, n_classes: int, width: int = 32):
-        """Heads predict ``n_classes`` semantic classes, depth and RGB."""
+    def __init__(self, n_classes: int, width: int = 32, context: bool = False):
+        """Heads predict ``n_classes`` semantic classes, depth and RGB; ``context``: above."""
         super().__init__()
         chans = (3, *STAGES)
         pairs = zip(chans[:-1], chans[1:], strict=True)
         self.stages = nn.ModuleList(_stage(a, b) for a, b in pairs)
         self.lateral = nn.ModuleList(nn.Conv2d(c, width, 1) for c in STAGES)
+        self.context = nn.Conv2d(STAGES[-1] + 1, width, 1) if context else None
         self.refine = nn.Sequential(
             nn.Conv2d(width, width, 3, padding=1, bias=False),
             nn.BatchNorm2d(width),
@@ -59,6 +66,13 @@ class PerceptionNet(nn.Module):
             x = stage(x)
             maps.append(x)
         y = self.lateral[-1](maps[-1])
+        if self.context is not None:
+            deep = maps[-1]
+            b, _, rows, cols = deep.shape
+            mean = deep.mean(dim=(2, 3), keepdim=True).expand(-1, -1, rows, cols)
+            row = torch.linspace(-1.0, 1.0, rows, dtype=deep.dtype, device=deep.device)
+            row = row.view(1, 1, rows, 1).expand(b, 1, rows, cols)
+            y = y + self.context(torch.cat([mean, row], dim=1))
         for k in (2, 1, 0):
             if k == 0:  # refine at 1/4 (a 3x3 convolution at 1/2 would cost most of the net)
                 y = self.refine(y)

@@ -36,6 +36,8 @@ from eqa.train.common import Logger, resume, save_last, seed_everything
 from eqa.train.distributed import ranks
 
 DEPTH_CLIP = 10.0  # m: depth targets beyond this (and the sky) are clipped
+DEPTH_FLOOR = 0.05  # m: the log depth loss clamps both sides here (no log of zero)
+DEPTH_LOSSES = ("smooth_l1", "log_l1")
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,12 @@ class CNNConfig:
     """Share of the train frames that keep a random heading however close the wall they face
     (random views turn until the view is open: a network trained on those alone places walls
     and objects under 1 m 0.6-1.0 m too far: bench/perception_depth.py)."""
+    context: bool = False
+    """Perception only: give the deepest stage the frame's mean features and each row's height
+    (:class:`~eqa.models.perception.PerceptionNet`)."""
+    depth_loss: str = "smooth_l1"
+    """``smooth_l1`` on metres, or ``log_l1``: L1 on log depth, so that a 0.5 m error at 1 m
+    costs as much as a 5 m error at 10 m (near walls are where the agent's map goes wrong)."""
     init: str = ""
     """A checkpoint of the same kind (``cnn.pt`` or ``perception.pt``) whose weights the run
     starts from instead of a fresh initialisation: the run fine-tunes it."""
@@ -100,7 +108,11 @@ def losses(
     """The three pretraining losses and their weighted sum (``weight``: per seg class)."""
     out = model(rgb)
     loss_seg = F.cross_entropy(out["seg"], seg, weight=weight)
-    loss_depth = F.smooth_l1_loss(out["depth"], depth)
+    if cfg.depth_loss == "log_l1":
+        floor = DEPTH_FLOOR
+        loss_depth = F.l1_loss(out["depth"].clamp(min=floor).log(), depth.clamp(min=floor).log())
+    else:
+        loss_depth = F.smooth_l1_loss(out["depth"], depth)
     loss_rgb = F.smooth_l1_loss(out["rgb"], F.avg_pool2d(rgb, OUTPUT_STRIDE))
     total = loss_seg + cfg.depth_weight * loss_depth + cfg.rgb_weight * loss_rgb
     return {"total": total, "seg": loss_seg, "depth": loss_depth, "rgb": loss_rgb}
@@ -178,7 +190,16 @@ def train_cnn(
             )
 
     gen = seed_everything(cfg.seed)  # rendering draws from its own generators, not torch's
-    model = KINDS[kind](len(SEMANTIC_NAMES))
+    if cfg.depth_loss not in DEPTH_LOSSES:
+        raise ValueError(
+            f"depth_loss must be one of {', '.join(DEPTH_LOSSES)}, got {cfg.depth_loss!r}"
+        )
+    if cfg.context and kind != "perception":
+        raise ValueError(
+            "context is an option of the perception network only (eqa train perception)"
+        )
+    arch = {"context": True} if cfg.context else {}
+    model = KINDS[kind](len(SEMANTIC_NAMES), **arch)
     if cfg.init:  # before the frames are rendered: a wrong file fails at once
         load_weights(model, cfg.init, kind, f"eqa train {kind}")
     with r.main_first():  # rank 0 renders the frame caches, the others read them
