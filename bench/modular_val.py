@@ -12,15 +12,15 @@ Each ``--set`` patches constants of eqa.rollout.modular for one run; each ``--co
 run of Modular-CNN at that target probability (for the categories without a threshold of their
 own); ``--seg`` makes Modular-CNN take its segmentation from another perception network and its
 depth from ``--ckpt``'s; ``--depth-from`` and ``--floor-from`` swap in the render's depth
-(everywhere, at its target pixels or elsewhere) and floor mask (what their errors cost);
-``--thresholds`` gives Modular-CNN per-category target thresholds (a JSON file of category
-names, from ``bench/perception_detect.py --calibrate``); ``--nav-vqa`` (a ``vqa-nav.pt`` from
-``eqa train vqa-nav``) prints the same episodes once more, answered by that answerer. Prints
-accuracy, d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted val split,
-answered by the shipped VQA, then the accuracy per question type. One process, one core (two
-runs side by side do not slow each other): about 90 s per run of 5 houses for Modular-True,
-about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 11 minutes on this workplace's
-machine).
+(everywhere, at its target pixels or elsewhere, under or from 2 m) and floor mask (what their
+errors cost); ``--thresholds`` gives Modular-CNN per-category target thresholds (a JSON file of
+category names, from ``bench/perception_detect.py --calibrate``); ``--nav-vqa`` (a
+``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same episodes once more, answered by that
+answerer. Prints accuracy, d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted
+val split, answered by the shipped VQA, then the accuracy per question type. One process, one
+core (two runs side by side do not slow each other): about 90 s per run of 5 houses for
+Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 11 minutes on this
+workplace's machine).
 """
 
 from __future__ import annotations
@@ -42,6 +42,8 @@ from eqa.rollout.episodes import HouseJob
 from eqa.train.vqa_nav import stack_episodes
 from modular_common import parser, patch, val_houses, worker
 
+NEAR_FAR = 2.0  # m: where --depth-from true-near ends and true-far begins
+
 
 class _Hybrid:
     """Modular-CNN's perception with parts swapped: another network's segmentation, or the
@@ -49,8 +51,9 @@ class _Hybrid:
 
     ``net``: the network whose depth and floor (unless swapped) are used, and its target mask
     and labels unless ``seg_from`` (another network) gives them; ``depth``: the render's depth
-    at every pixel (``true``), at the target pixels only (``true-target``) or at all others
-    (``true-rest``), else the network's (``net``); ``floor``: the floor mask from the render
+    at every pixel (``true``), at the target pixels only (``true-target``), at all others
+    (``true-rest``) or where the render's depth is under or from NEAR_FAR (``true-near``,
+    ``true-far``), else the network's (``net``); ``floor``: the floor mask from the render
     (``true``) or the network (``net``).
     """
 
@@ -99,6 +102,9 @@ class _Hybrid:
                 depth = np.where(mask, true_depth, depth)
             elif self.depth == "true-rest":
                 depth = np.where(mask, depth, true_depth)
+            elif self.depth in ("true-near", "true-far"):  # by the true distance
+                near = true_depth < NEAR_FAR
+                depth = np.where(near == (self.depth == "true-near"), true_depth, depth)
             if self.floor == "true":
                 floor = true_floor
         return depth, mask, floor, cats, weak
@@ -111,10 +117,11 @@ def main() -> None:
     ap.add_argument("--seg", help="a perception.pt whose segmentation Modular-CNN uses")
     ap.add_argument(
         "--depth-from",
-        choices=("net", "true", "true-target", "true-rest"),
+        choices=("net", "true", "true-target", "true-rest", "true-near", "true-far"),
         default="net",
         help="Modular-CNN's depth: its network's, or the render's at every pixel, at the"
-        " network's target pixels only, or at all others",
+        " network's target pixels only, at all others, or where the render's is under (near)"
+        " or from (far) 2 m",
     )
     ap.add_argument(
         "--floor-from",

@@ -572,3 +572,34 @@ def test_floor_contact_puts_what_stands_on_the_floor_where_the_floor_ends(monkey
     assert wall > 3.0 and sofa > 3.0  # where the depth says
     wall, sofa = mapped(True)
     assert wall == pytest.approx(at, abs=0.2) and sofa == pytest.approx(at, abs=0.2)
+
+
+def test_edge_jump_drops_the_pixels_a_blurred_door_jamb_floats_in_the_gap(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.rollout.modular import _rays
+
+    # Facing a wall 1.5 m off with a doorway onto a room whose far wall stands 3.5 m off; a
+    # network's depth blurs each jamb into two columns at 2.5 m, in the doorway's gap.
+    h = w = 80
+    right, up = _rays(h, w)
+    depth = np.full((h, w), 1.5, np.float32)
+    depth[:, 30:50] = 3.5
+    depth[:, [28, 29, 50, 51]] = 2.5
+    none = np.zeros((h, w), bool)
+
+    def obstacles_at(jump: float) -> np.ndarray:
+        """The distances (m) of the mapped obstacle cells from the agent."""
+        monkeypatch.setattr(modular, "EDGE_JUMP", jump)
+        m = _Map(origin=(0.0, 0.0))
+        ModularAgent._integrate(m, depth, none, none, right, up, 0.0, 0.0, N_HEADINGS // 4)
+        ai, aj = m.cell(0.0, 0.0)
+        oi, oj = np.nonzero(m.occupied)
+        return np.hypot(oi - ai, oj - aj) * CELL
+
+    def in_gap(d: np.ndarray) -> int:
+        return int(((d > 2.1) & (d < 3.0)).sum())
+
+    assert in_gap(obstacles_at(0.0)) > 0  # the jamb's blur closes part of the doorway
+    kept = obstacles_at(0.15)
+    assert in_gap(kept) == 0
+    assert (np.abs(kept - 1.5) < 0.3).sum() > 0 and (np.abs(kept - 3.6) < 0.4).sum() > 0

@@ -135,6 +135,13 @@ APPROACH_STEPS = 10
 # what stands there) is put no farther than that contact. Val houses 0-26, Modular-CNN: d_T
 # 0.66 / 2.09 / 4.51 m, accuracy within noise: no gain (README "What we tried" item 5).
 FLOOR_CONTACT = False
+# Measured, off: a predicted depth blurs across a depth edge (a door's jamb, a table's side), so
+# pixels float in the gap between the near and the far surface and a column's ray ends on them.
+# With EDGE_JUMP, a pixel whose 3x3 neighbourhood spans more than EDGE_JUMP times its nearest
+# depth is no obstacle (a column left with none maps free space to MAX_RANGE). Val houses 0-26,
+# Modular-CNN, 0.15: d_T 0.70 / 2.07 / 4.31 -> 0.65 / 1.99 / 4.38 m, accuracy within noise; 0.3
+# no better (README "What we tried" item 5).
+EDGE_JUMP = 0.0
 
 
 def question_relation(program: list[dict]) -> str | None:
@@ -480,6 +487,11 @@ class ModularAgent(Agent):
         planar = z * np.sqrt(1.0 + right**2)
         near = planar < MAX_RANGE
         body = near & (height > BODY[0]) & (height < BODY[1]) & ~floor
+        if EDGE_JUMP:
+            finite = np.where(np.isfinite(z), z, 2 * MAX_RANGE)
+            lo = ndimage.minimum_filter(finite, size=3, mode="nearest")
+            hi = ndimage.maximum_filter(finite, size=3, mode="nearest")
+            body &= hi - lo <= EDGE_JUMP * lo
         # Free space: each column's ray up to its nearest body-height pixels (the HIT_PIXELS-th
         # nearest, so that one wrong depth does not close a column), or the range.
         hit = np.partition(np.where(body, planar, np.inf), HIT_PIXELS - 1, axis=0)[HIT_PIXELS - 1]
