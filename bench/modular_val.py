@@ -13,14 +13,15 @@ run of Modular-CNN at that target probability (for the categories without a thre
 own); ``--seg`` makes Modular-CNN take its segmentation from another perception network and its
 depth from ``--ckpt``'s; ``--depth-from`` and ``--floor-from`` swap in the render's depth
 (everywhere, at its target pixels or elsewhere, under or from 2 m) and floor mask (what their
-errors cost); ``--thresholds`` gives Modular-CNN per-category target thresholds (a JSON file of
-category names, from ``bench/perception_detect.py --calibrate``); ``--nav-vqa`` (a
-``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same episodes once more, answered by that
-answerer. Prints accuracy, d_T, %stop and %vis per spawn for the houses ``A:B`` of the sorted
-val split, answered by the shipped VQA, then the accuracy per question type. One process, one
-core (two runs side by side do not slow each other): about 90 s per run of 5 houses for
-Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 11 minutes on this
-workplace's machine).
+errors cost); ``--depth-error K`` gives it the render's depth plus K times the network's error
+(what a network K times as wrong would cost); ``--thresholds`` gives Modular-CNN per-category
+target thresholds (a JSON file of category names, from ``bench/perception_detect.py
+--calibrate``); ``--nav-vqa`` (a ``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same
+episodes once more, answered by that answerer. Prints accuracy, d_T, %stop and %vis per spawn
+for the houses ``A:B`` of the sorted val split, answered by the shipped VQA, then the accuracy
+per question type. One process, one core (two runs side by side do not slow each other): about
+90 s per run of 5 houses for Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305
+questions: 11 minutes on this workplace's machine).
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ class _Hybrid:
     at every pixel (``true``), at the target pixels only (``true-target``), at all others
     (``true-rest``) or where the render's depth is under or from NEAR_FAR (``true-near``,
     ``true-far``), else the network's (``net``); ``floor``: the floor mask from the render
-    (``true``) or the network (``net``).
+    (``true``) or the network (``net``); ``error``: the depth's error (against the render's)
+    scaled by this factor, to tell what a network K times as wrong would cost.
     """
 
     name, min_pixels = "hybrid", modular.TARGET_PIXELS
@@ -65,10 +67,12 @@ class _Hybrid:
         seg_from: modular.CnnPerception | None = None,
         depth: str = "net",
         floor: str = "net",
+        error: float = 1.0,
     ):
         self.net, self.seg_from, self.depth, self.floor = net, seg_from, depth, floor
+        self.error = error
         self.truth = modular.TruePerception()
-        self.needs_semantic = depth != "net" or floor != "net"
+        self.needs_semantic = depth != "net" or floor != "net" or error != 1.0
 
     @property
     def _seg(self) -> modular.CnnPerception:
@@ -105,6 +109,8 @@ class _Hybrid:
             elif self.depth in ("true-near", "true-far"):  # by the true distance
                 near = true_depth < NEAR_FAR
                 depth = np.where(near == (self.depth == "true-near"), true_depth, depth)
+            if self.error != 1.0:  # the network's error scaled: true + K (net - true)
+                depth = true_depth + self.error * (depth - true_depth)
             if self.floor == "true":
                 floor = true_floor
         return depth, mask, floor, cats, weak
@@ -130,6 +136,13 @@ def main() -> None:
         help="Modular-CNN's floor mask (never an obstacle): its network's or the render's",
     )
     ap.add_argument(
+        "--depth-error",
+        type=float,
+        default=1.0,
+        help="Modular-CNN's depth: the render's plus this times the network's error (1: the"
+        " network's own; 0: the render's)",
+    )
+    ap.add_argument(
         "--thresholds",
         help="JSON {category: probability}: Modular-CNN's per-category target thresholds"
         " (bench/perception_detect.py --calibrate)",
@@ -148,9 +161,11 @@ def main() -> None:
         before = patch(v) if kind == "set" else {}
         w._perceptions.pop(args.row, None)
         swapped = args.seg or args.depth_from != "net" or args.floor_from != "net"
+        swapped = swapped or args.depth_error != 1.0
         if swapped and args.row == "Modular-CNN":
             seg = modular.CnnPerception(load_perception(args.seg)) if args.seg else None
-            hybrid = _Hybrid(w.perception(args.row), seg, args.depth_from, args.floor_from)
+            net = w.perception(args.row)
+            hybrid = _Hybrid(net, seg, args.depth_from, args.floor_from, args.depth_error)
             w._perceptions[args.row] = hybrid
         if args.thresholds and args.row == "Modular-CNN":
             named = json.loads(Path(args.thresholds).read_text())
