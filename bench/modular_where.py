@@ -6,11 +6,12 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
     .venv/bin/python bench/modular_where.py --row Modular-CNN --set '{"FAR_WEIGHT": 0.5}'
 
 For the houses ``A:B`` of the sorted val split, prints per episode means: accuracy, %stop,
-actions and how many were forward moves, whether the agent ever entered the target's room or
-came within the target margin (0.5 m, the region the answerer's best views are from) and when,
-and how the episodes that never came near ended. ``--set`` patches constants of
-eqa.rollout.modular, as in bench/modular_val.py; ``--max-actions`` changes the budget (out of
-the benchmark's protocol: how many actions the agent would need). One process, one core.
+actions, how many were forward moves and how many turns undid the turn before them, whether the
+agent ever entered the target's room or came within the target margin (0.5 m, the region the
+answerer's best views are from) and when, and how the episodes that never came near ended.
+``--set`` patches constants of eqa.rollout.modular, as in bench/modular_val.py;
+``--max-actions`` changes the budget (out of the benchmark's protocol: how many actions the
+agent would need). One process, one core.
 """
 
 from __future__ import annotations
@@ -20,10 +21,16 @@ import numpy as np
 from eqa.evaluate.nav import episode_metrics
 from eqa.params import AGENT
 from eqa.rollout.episodes import HouseJob
-from eqa.sim.agent import FORWARD
+from eqa.sim.agent import FORWARD, TURN_LEFT, TURN_RIGHT
 from modular_common import one_spawn, parser, patched_worker, val_houses
 
 NEAR = 0.5  # metres from the target region that count as having come near
+
+
+def _reversals(actions: list[int]) -> int:
+    """Turns that undo the turn just before them (left then right, or right then left)."""
+    turns = {(TURN_LEFT, TURN_RIGHT), (TURN_RIGHT, TURN_LEFT)}
+    return sum((a, b) in turns for a, b in zip(actions[:-1], actions[1:], strict=True))
 
 
 def main() -> None:
@@ -47,13 +54,14 @@ def main() -> None:
             m = episode_metrics(e)
             rows.append((m["accuracy"], m["stop"], len(e.actions),
                          sum(act == FORWARD for act in e.actions),
-                         room[0] if room else -1, near[0] if len(near) else -1))  # fmt: skip
-    acc, stop, n, fwd, room, near = np.array(rows, float).T
+                         room[0] if room else -1, near[0] if len(near) else -1,
+                         _reversals(e.actions)))  # fmt: skip
+    acc, stop, n, fwd, room, near, rev = np.array(rows, float).T
     never = near < 0
     print(f"{args.row} {args.spawn}, val houses {args.houses}, {args.set}, "
           f"{args.max_actions} actions: {len(rows)} episodes")  # fmt: skip
     print(f"  accuracy {acc.mean():.3f}, stop {stop.mean():.2f}, actions {n.mean():.0f} "
-          f"({fwd.mean():.0f} forward)")  # fmt: skip
+          f"({fwd.mean():.0f} forward; {rev.mean():.0f} turns undo the one before)")  # fmt: skip
     print(f"  ever in the target's room {np.mean(room >= 0):.2f} (first at action "
           f"{room[room >= 0].mean():.0f}); ever within {NEAR} m {np.mean(~never):.2f}"
           + (f" (first at {near[~never].mean():.0f})" if (~never).any() else ""))  # fmt: skip

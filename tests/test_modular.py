@@ -603,3 +603,51 @@ def test_edge_jump_drops_the_pixels_a_blurred_door_jamb_floats_in_the_gap(monkey
     kept = obstacles_at(0.15)
     assert in_gap(kept) == 0
     assert (np.abs(kept - 1.5) < 0.3).sum() > 0 and (np.abs(kept - 3.6) < 0.4).sum() > 0
+
+
+def _room_with_three_doors() -> _Map:
+    """A known room around the spawn, walled but for three gaps to the unknown: 4.2 m ahead
+    (north), 2.1 m away 45 degrees to the left (north-west) and 1.6 m away 72 degrees to the
+    right (east)."""
+    m = _Map(origin=(0.0, 0.0), heading=0)
+    i0, j0 = (int(v) for v in m.cell(0.05, 0.05))
+    rows, cols = np.arange(i0 - 3, i0 + 43), np.arange(j0 - 15, j0 + 16)
+    ii, jj = np.meshgrid(rows, cols, indexing="ij")
+    m.add(m.free, ii.ravel(), jj.ravel())
+    ring = [(i, j) for i in range(i0 - 4, i0 + 44) for j in (j0 - 16, j0 + 16)]
+    ring += [(i, j) for j in range(j0 - 16, j0 + 17) for i in (i0 - 4, i0 + 43)]
+    gaps = {(i0 + 43, j) for j in range(j0 - 3, j0 + 4)}  # north
+    gaps |= {(i, j0 - 16) for i in range(i0 + 12, i0 + 19)}  # north-west
+    gaps |= {(i, j0 + 16) for i in range(i0 + 2, i0 + 9)}  # east
+    wall = np.array([c for c in ring if c not in gaps])
+    m.add(m.occupied, wall[:, 0], wall[:, 1], 3.0)
+    return m
+
+
+def test_a_long_search_ignores_the_near_frontiers_and_keeps_its_heading(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import FORWARD, TURN_LEFT
+
+    # Facing north, the prior off. Exploring looks at what is near: the north-west gap (about
+    # 8.5 actions' walk and 5 turns) before the one ahead (16.8 actions' walk; the east gap, 6.8
+    # and 8, comes close). Once LONG_AFTER frames have found nothing, a long search counts each
+    # turn twice and walks on north; it also ignores frontiers nearer than LONG_FRONTIER_MIN.
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    monkeypatch.setattr(modular, "LONG_AFTER", 10)
+    m = _room_with_three_doors()
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[-1])
+
+    def action(seen: int) -> int:
+        agent.maps[0], agent.pose[0] = m, (0.05, 0.05, N_HEADINGS // 4)
+        m.goal, m.seen = None, seen
+        return agent._decide(0)
+
+    assert action(10) == TURN_LEFT  # not yet a long search: the north-west gap
+    assert action(11) == FORWARD  # the long search: straight on to the north gap
+    monkeypatch.setattr(modular, "LONG_TURN_WEIGHT", 1.0)
+    assert action(11) == TURN_LEFT  # turns at their cost: the north-west gap, 2.0-2.3 m away
+    monkeypatch.setattr(modular, "LONG_FRONTIER_MIN", 2.5)
+    assert action(11) == FORWARD  # ... unless frontiers that near are ignored
+    monkeypatch.setattr(modular, "LONG_AFTER", 0)
+    assert action(11) == TURN_LEFT  # off

@@ -102,6 +102,16 @@ FALLBACK_CONFIDENCE = 0.2
 # 4.24 m, at T-10 0.72 -> 0.81 m: within noise (README "What we tried" item 5).
 FAR_WEIGHT = 0.0
 FAR_AFTER = 0
+# Measured, off: a long search. After LONG_AFTER frames with nothing found (-1: from the
+# first), frontiers nearer than LONG_FRONTIER_MIN (m) are ignored and a frontier's turns to face
+# it cost LONG_TURN_WEIGHT actions each, so the agent stops scanning the room it stands in (the
+# nearest frontiers are the edges of its 60-degree view, a few turns away: from T-50 60 of
+# Modular-True's 88 actions are turns) and walks on (0: off). Val, after 35 frames, T-50
+# accuracy with the nav answerer: Modular-True +2.0 / +3.9 points on houses 0-26 / 27-66, T-10
+# and T-30 within a point or two; Modular-CNN 0.0 / -0.4 (README "What we tried" item 5).
+LONG_AFTER = 0
+LONG_FRONTIER_MIN = 2.0
+LONG_TURN_WEIGHT = 2.0
 # Measured, off: the goal of a preposition question ("what is next to the X?") is the cells
 # within this of the X (m) instead of STOP_RADIUS, so that what stands beside or above it is in
 # view (0: STOP_RADIUS). Val houses 0-26, Modular-True, preposition accuracy 37.8 / 31.1 / 23.0%
@@ -644,11 +654,13 @@ class ModularAgent(Agent):
         """Head for the frontier cell that is cheapest to reach and face; keep a chosen one."""
         m = local.map
         r0, c0 = local.win[0].start, local.win[1].start
+        long = LONG_AFTER and m.seen > LONG_AFTER
+        fmin, turn_weight = (LONG_FRONTIER_MIN, LONG_TURN_WEIGHT) if long else (FRONTIER_MIN, 1.0)
         if m.goal is not None:
             gi, gj = m.goal[0] - r0, m.goal[1] - c0
             inside = 0 <= gi < frontier.shape[0] and 0 <= gj < frontier.shape[1]
             near = inside and frontier[max(0, gi - 2) : gi + 3, max(0, gj - 2) : gj + 3].any()
-            reached = math.hypot(gi - local.ai, gj - local.aj) * CELL < FRONTIER_MIN / 2
+            reached = math.hypot(gi - local.ai, gj - local.aj) * CELL < fmin / 2
             if near and not reached:
                 goal = np.zeros_like(frontier)
                 goal[gi, gj] = True
@@ -660,12 +672,12 @@ class ModularAgent(Agent):
         fi, fj = np.nonzero(frontier)
         d = dist[fi, fj]
         cx, cy = local.centre(fi, fj)
-        far = np.hypot(cx - local.x, cy - local.y) >= FRONTIER_MIN
+        far = np.hypot(cx - local.x, cy - local.y) >= fmin
         ok = np.isfinite(d) & (far if (far & np.isfinite(d)).any() else True)
         if not ok.any():
             return TURN_LEFT  # hemmed in on the map: look around
         turn = np.abs(_off_heading(np.arctan2(cy - local.y, cx - local.x), local.hd))
-        cost = d * CELL / AGENT.forward_step + turn * ACTIONS_PER_RAD
+        cost = d * CELL / AGENT.forward_step + turn_weight * turn * ACTIONS_PER_RAD
         if HEADING_PRIOR:
             off = _off_heading(np.arctan2(cy - m.origin[1], cx - m.origin[0]), m.heading)
             cost += HEADING_PRIOR * np.abs(off) * ACTIONS_PER_RAD
