@@ -6,9 +6,10 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
     .venv/bin/python bench/modular_where.py --row Modular-CNN --set '{"FAR_WEIGHT": 0.5}'
 
 For the houses ``A:B`` of the sorted val split, prints per episode means: accuracy, %stop,
-actions, how many were forward moves and how many turns undid the turn before them, whether the
-agent ever entered the target's room or came within the target margin (0.5 m, the region the
-answerer's best views are from) and when, and how the episodes that never came near ended.
+actions, how many were forward moves, how many turns undid the turn before them and how the
+turns group into runs of one direction (a run of 10 is 90 degrees), whether the agent ever
+entered the target's room or came within the target margin (0.5 m, the region the answerer's
+best views are from) and when, and how the episodes that never came near ended.
 ``--set`` patches constants of eqa.rollout.modular, as in bench/modular_val.py;
 ``--max-actions`` changes the budget (out of the benchmark's protocol: how many actions the
 agent would need). One process, one core.
@@ -33,6 +34,18 @@ def _reversals(actions: list[int]) -> int:
     return sum((a, b) in turns for a, b in zip(actions[:-1], actions[1:], strict=True))
 
 
+def _turn_runs(actions: list[int]) -> list[int]:
+    """Lengths of the runs of the same turn, in order (a run of 10 is a 90-degree turn)."""
+    runs, prev = [], None
+    for a in actions:
+        if a in (TURN_LEFT, TURN_RIGHT) and a == prev:
+            runs[-1] += 1
+        elif a in (TURN_LEFT, TURN_RIGHT):
+            runs.append(1)
+        prev = a
+    return runs
+
+
 def main() -> None:
     ap = parser(__doc__, "0:27")
     one_spawn(ap, "T50")
@@ -43,7 +56,7 @@ def main() -> None:
     args = ap.parse_args()
     w = patched_worker(args)
     ds = w.dataset
-    rows = []
+    rows, runs = [], []
     for hid in val_houses(ds, args.houses):
         qs = [q["id"] for q in ds["questions"].get(hid, [])]
         job = HouseJob(hid, qs, [args.spawn], [args.row], max_actions=args.max_actions)
@@ -52,6 +65,7 @@ def main() -> None:
             room = [k for k, r in enumerate(e.rooms) if r == e.target_room]
             near = np.nonzero(d <= NEAR)[0]
             m = episode_metrics(e)
+            runs += _turn_runs(e.actions)
             rows.append((m["accuracy"], m["stop"], len(e.actions),
                          sum(act == FORWARD for act in e.actions),
                          room[0] if room else -1, near[0] if len(near) else -1,
@@ -62,6 +76,10 @@ def main() -> None:
           f"{args.max_actions} actions: {len(rows)} episodes")  # fmt: skip
     print(f"  accuracy {acc.mean():.3f}, stop {stop.mean():.2f}, actions {n.mean():.0f} "
           f"({fwd.mean():.0f} forward; {rev.mean():.0f} turns undo the one before)")  # fmt: skip
+    r = np.array(runs)
+    bands = ((1, 4), (5, 11), (12, args.max_actions))
+    share = [r[(r >= lo) & (r <= hi)].sum() / r.sum() for lo, hi in bands]
+    print("  turns in runs of 1-4 / 5-11 / 12 or more: " + " / ".join(f"{x:.2f}" for x in share))
     print(f"  ever in the target's room {np.mean(room >= 0):.2f} (first at action "
           f"{room[room >= 0].mean():.0f}); ever within {NEAR} m {np.mean(~never):.2f}"
           + (f" (first at {near[~never].mean():.0f})" if (~never).any() else ""))  # fmt: skip
