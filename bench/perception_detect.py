@@ -5,6 +5,7 @@ Usage (from the repository root, after `make demo` or `make test` made .venv, an
 
     .venv/bin/python bench/perception_detect.py src/eqa/checkpoints/cpu/perception.pt
     .venv/bin/python bench/perception_detect.py A.pt B.pt --confidence 0.5 --per-category
+    .venv/bin/python bench/perception_detect.py A.pt --frames DATA/cache/frames_val_160_1000_1
 
 A frame *shows* a category when it covers at least 1% of the frame in the semantic render; the
 network *detects* it when at least the modular navigator's TARGET_PIXELS pixels get the
@@ -45,13 +46,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoints", nargs="+")
     ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument(
+        "--frames",
+        help="a val frame cache (DATA/cache/frames_val_*; default: the first by name). A run"
+        " of seed S writes frames_val_SIZE_N_S and chooses its best epoch on it",
+    )
     ap.add_argument("--confidence", type=float, default=CNN_CONFIDENCE)
     ap.add_argument("--thresholds", help="JSON {category: probability} of per-category ones")
     ap.add_argument("--calibrate", help="write the best F-beta thresholds here (JSON)")
     ap.add_argument("--beta", type=float, default=1.0)
     ap.add_argument("--per-category", action="store_true")
     args = ap.parse_args()
-    found = sorted(glob.glob(f"{args.data}/cache/frames_val_*"))
+    found = [args.frames] if args.frames else sorted(glob.glob(f"{args.data}/cache/frames_val_*"))
     if not found:
         raise SystemExit(f"no val frame cache in {args.data}/cache: run eqa train perception first")
     rgb = np.load(f"{found[0]}/rgb.npy", mmap_mode="r")

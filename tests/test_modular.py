@@ -288,6 +288,47 @@ def test_context_lets_a_pixel_see_the_whole_frame_and_is_rebuilt_from_its_checkp
     assert r.exit_code != 0 and "smooth_l1, log_l1" in r.output
 
 
+def test_a_wider_bfloat16_network_trains_and_is_rebuilt_as_it_was_trained(tiny, tmp_path):
+    import torch
+
+    from eqa.models.checkpoint import load_perception
+    from eqa.models.perception import PerceptionNet
+    from eqa.train import cnn
+    from eqa.train.common import make_config
+
+    torch.manual_seed(0)
+    exact = PerceptionNet(5, width=16, stages=(8, 16, 24, 32)).eval()
+    fast = PerceptionNet(5, width=16, stages=(8, 16, 24, 32), bf16=True).eval()
+    fast.load_state_dict(exact.state_dict())  # the same float32 weights, computed in bfloat16
+    frame = torch.rand(2, 3, 80, 80)
+    with torch.no_grad():
+        a, b = exact(frame), fast(frame)
+    for k in ("seg", "depth", "rgb"):
+        assert b[k].dtype == torch.float32 and b[k].shape == a[k].shape
+        assert not torch.equal(a[k], b[k])  # it does compute in bfloat16 ...
+        assert torch.allclose(a[k], b[k], rtol=0.05, atol=0.05)  # ... to about 2-3 digits
+    # `--stages --decoder-width --bf16` train, and the checkpoint rebuilds the same network.
+    from typer.testing import CliRunner
+
+    from eqa.cli.main import app
+
+    run = tmp_path / "wide"
+    args = ["train", "perception", "--data", str(tiny), "--run", str(run), "--preset", "tiny"]
+    wide = ["--stages", "8,16,24,32", "--decoder-width", "16", "--bf16"]
+    r = CliRunner().invoke(app, [*args, *wide])
+    assert r.exit_code == 0, r.output
+    net = load_perception(run / "perception.pt")
+    assert net.bf16 and net.lateral[0].in_channels == 8 and net.seg.in_channels == 16
+    with torch.no_grad():
+        assert net(frame)["seg"].shape[-2:] == (40, 40)
+    r = CliRunner().invoke(app, [*args, "--stages", "8,16,24"])
+    assert r.exit_code != 0 and "four positive channel counts" in r.output
+    # The paper's CNN has none of these options; the error says whose they are.
+    wrong = make_config(cnn.CNNConfig, "tiny", "cnn", bf16=True)
+    with pytest.raises(ValueError, match="bf16: options of the perception network only"):
+        cnn.train_cnn(wrong, tiny, tmp_path / "cnn", kind="cnn")
+
+
 def test_log_depth_loss_weighs_an_error_by_its_share_of_the_distance():
     import torch
 

@@ -104,14 +104,44 @@ def perception(
         help="smooth_l1 (on metres) or log_l1 (on log depth); override the preset.",
     ),
     lr: float | None = typer.Option(None, "--lr", min=0.0, help="Override the preset."),
+    stages: str | None = typer.Option(
+        None,
+        "--stages",
+        help="The encoder's four channel counts, e.g. 32,64,128,192 (default 16,32,64,96).",
+    ),
+    decoder_width: int | None = typer.Option(
+        None, "--decoder-width", min=1, help="The decoder's channels (default 32)."
+    ),
+    bf16: bool | None = typer.Option(
+        None,
+        "--bf16/--no-bf16",
+        help="Compute in bfloat16 (CPU autocast; ~1.8x faster with AVX-512 BF16); override"
+        " the preset.",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:
     """The modular navigator's perception (segmentation and depth from RGB); RUN/perception.pt."""
     _train_frames(
         "perception", data, run, preset, seed, epochs, as_json,
         object_views=object_views, near_views=near_views, init=str(init) if init else None,
-        lr=lr, context=context, depth_loss=depth_loss,
+        lr=lr, context=context, depth_loss=depth_loss, stages=_channels(stages),
+        decoder_width=decoder_width, bf16=bf16,
     )  # fmt: skip
+
+
+def _channels(text: str | None) -> tuple[int, ...] | None:
+    """``--stages 32,64,128,192`` as a tuple; a clear error for anything else."""
+    if text is None:
+        return None
+    try:
+        out = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        out = ()
+    if len(out) != 4 or min(out) < 1:
+        raise typer.BadParameter(
+            f"--stages takes four positive channel counts like 32,64,128,192, got {text!r}"
+        )
+    return out
 
 
 def _train_frames(kind: str, data, run, preset, seed, epochs, as_json, **overrides: Any) -> None:

@@ -159,14 +159,30 @@ def load_weights(model: nn.Module, path, kind: str, how: str) -> None:
     _load_state(path, model, ck["model"], how)
 
 
+def perception_arch(config: Mapping[str, Any]) -> dict[str, Any]:
+    """:class:`PerceptionNet`'s keyword arguments from a training config (a dict).
+
+    Older checkpoints lack the later fields, which then take the network's defaults.
+    """
+    arch: dict[str, Any] = {}
+    if config.get("context"):
+        arch["context"] = True
+    if config.get("stages"):
+        arch["stages"] = tuple(config["stages"])
+    if config.get("decoder_width"):
+        arch["width"] = int(config["decoder_width"])
+    if config.get("bf16"):
+        arch["bf16"] = True
+    return arch
+
+
 def load_perception(path) -> PerceptionNet:
     """The modular navigator's trained perception network, frozen, in eval mode."""
     ck = load_checkpoint(path)
     _expect(path, ck, ("perception",))
-    context = bool((ck.get("config") or {}).get("context", False))
-    model = PerceptionNet(len(SEMANTIC_NAMES), context=context)
+    model = PerceptionNet(len(SEMANTIC_NAMES), **perception_arch(ck.get("config") or {}))
     _load_state(path, model, ck["model"], "eqa train perception")
-    model.eval()
+    model.eval().to(memory_format=torch.channels_last)
     for p in model.parameters():
         p.requires_grad_(False)
     return model

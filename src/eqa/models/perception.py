@@ -14,6 +14,13 @@ height in the frame (a 1x1 convolution of both, added to its lateral). Without i
 about 90 px of the 160 px frame, so a bare wall up close looks like a wall across a room
 (``bench/perception_depth.py``); a frame's bottom rows showing floor or not, and the row a pixel
 is on, are what tell the two apart.
+
+``stages`` sets the encoder's channels and ``width`` the decoder's (a wider network sees small
+objects better and costs more per frame), and ``bf16`` computes in bfloat16 (CPU autocast,
+weights kept in float32; outputs in float32): on a CPU with AVX-512 BF16 it trains about 1.8x
+and infers about 1.8x faster than float32 (``docs/BENCHMARKS.md``). A network computes the same
+way in training and in use: its checkpoint's config rebuilds it
+(:func:`eqa.models.checkpoint.load_perception`).
 """
 
 from __future__ import annotations
@@ -41,14 +48,24 @@ def _stage(c_in: int, c_out: int) -> nn.Sequential:
 class PerceptionNet(nn.Module):
     """RGB (B, 3, H, W) in [0, 1] -> seg logits, depth and RGB at (H, W) / OUTPUT_STRIDE."""
 
-    def __init__(self, n_classes: int, width: int = 32, context: bool = False):
-        """Heads predict ``n_classes`` semantic classes, depth and RGB; ``context``: above."""
+    def __init__(
+        self,
+        n_classes: int,
+        width: int = 32,
+        context: bool = False,
+        stages: tuple[int, ...] = STAGES,
+        bf16: bool = False,
+    ):
+        """Heads predict ``n_classes`` semantic classes, depth and RGB; the rest: above."""
         super().__init__()
-        chans = (3, *STAGES)
+        if len(stages) != len(STAGES):
+            raise ValueError(f"stages must give {len(STAGES)} channel counts, got {stages!r}")
+        self.bf16 = bf16
+        chans = (3, *stages)
         pairs = zip(chans[:-1], chans[1:], strict=True)
         self.stages = nn.ModuleList(_stage(a, b) for a, b in pairs)
-        self.lateral = nn.ModuleList(nn.Conv2d(c, width, 1) for c in STAGES)
-        self.context = nn.Conv2d(STAGES[-1] + 1, width, 1) if context else None
+        self.lateral = nn.ModuleList(nn.Conv2d(c, width, 1) for c in stages)
+        self.context = nn.Conv2d(stages[-1] + 1, width, 1) if context else None
         self.refine = nn.Sequential(
             nn.Conv2d(width, width, 3, padding=1, bias=False),
             nn.BatchNorm2d(width),
@@ -59,7 +76,14 @@ class PerceptionNet(nn.Module):
         self.rgb = nn.Conv2d(width, 3, 1)
 
     def forward(self, rgb: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Seg logits (B, K, h, w), depth (B, h, w) and RGB (B, 3, h, w)."""
+        """Seg logits (B, K, h, w), depth (B, h, w) and RGB (B, 3, h, w), in float32."""
+        if self.bf16 and rgb.device.type == "cpu":
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                out = self._forward(rgb)
+            return {k: v.float() for k, v in out.items()}
+        return self._forward(rgb)
+
+    def _forward(self, rgb: torch.Tensor) -> dict[str, torch.Tensor]:
         h, w = rgb.shape[-2] // OUTPUT_STRIDE, rgb.shape[-1] // OUTPUT_STRIDE
         maps, x = [], rgb
         for stage in self.stages:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,7 @@ from eqa.data.cache import build_frames
 from eqa.data.format import load_dataset
 from eqa.fileio import locked
 from eqa.house.catalog import SEMANTIC_NAMES
-from eqa.models.checkpoint import load_weights, save_checkpoint
+from eqa.models.checkpoint import load_weights, perception_arch, save_checkpoint
 from eqa.models.cnn import OUTPUT_STRIDE, MultitaskCNN
 from eqa.models.perception import PerceptionNet
 from eqa.progress import silent
@@ -83,6 +83,14 @@ class CNNConfig:
     depth_loss: str = "smooth_l1"
     """``smooth_l1`` on metres, or ``log_l1``: L1 on log depth, so that a 0.5 m error at 1 m
     costs as much as a 5 m error at 10 m (near walls are where the agent's map goes wrong)."""
+    stages: tuple[int, ...] = ()
+    """Perception only: the encoder's four channel counts (empty: the network's 16, 32, 64,
+    96); a wider network sees small objects better and costs more per frame."""
+    decoder_width: int = 0
+    """Perception only: the decoder's channels (0: the network's 32)."""
+    bf16: bool = False
+    """Perception only: compute in bfloat16 (CPU autocast, float32 weights), about 1.8x faster
+    on a CPU with AVX-512 BF16; the network then infers the same way."""
     init: str = ""
     """A checkpoint of the same kind (``cnn.pt`` or ``perception.pt``) whose weights the run
     starts from instead of a fresh initialisation: the run fine-tunes it."""
@@ -194,12 +202,15 @@ def train_cnn(
         raise ValueError(
             f"depth_loss must be one of {', '.join(DEPTH_LOSSES)}, got {cfg.depth_loss!r}"
         )
-    if cfg.context and kind != "perception":
+    arch = perception_arch(asdict(cfg))
+    if arch and kind != "perception":
         raise ValueError(
-            "context is an option of the perception network only (eqa train perception)"
+            f"{', '.join(sorted(arch))}: options of the perception network only"
+            " (eqa train perception)"
         )
-    arch = {"context": True} if cfg.context else {}
     model = KINDS[kind](len(SEMANTIC_NAMES), **arch)
+    if cfg.bf16:  # channels-last memory is what oneDNN's bfloat16 convolutions are fast in
+        model = model.to(memory_format=torch.channels_last)
     if cfg.init:  # before the frames are rendered: a wrong file fails at once
         load_weights(model, cfg.init, kind, f"eqa train {kind}")
     with r.main_first():  # rank 0 renders the frame caches, the others read them
