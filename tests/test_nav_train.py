@@ -2,6 +2,7 @@
 
 import json
 import shutil
+import time
 
 import numpy as np
 import pytest
@@ -126,12 +127,15 @@ def test_vqa_nav_learns_from_the_modular_navigators_frames(tiny, tiny_run, tmp_p
     assert list(ck["config"]["vqa_nav"]["navigators"]) == ["Modular-True", "Forward-only"]
 
 
-def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path):
+def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path, monkeypatch):
     out = tmp_path / "results"
     args = ["reproduce", "--preset", "tiny", "--data", str(tiny), "--out", str(out), "--json"]
     r = runner.invoke(app, args)
     assert r.exit_code == 0, r.output
     table = json.loads(r.stdout)
+    times = json.loads((out / "stage_seconds.json").read_text())
+    assert {"cnn", "perception", "rl", "ppo", "vqa-nav", "table"} <= set(times)
+    assert table["total_seconds"] == pytest.approx(sum(times.values()), abs=0.1)
     assert "PACMAN-RL+Q" in table["rows"] and "ShortestPath+VQA" in table["rows"]
     assert "LSTM+Q-PPO" in table["rows"]
     assert "Modular-CNN" in table["rows"] and "Modular-True" in table["rows"]
@@ -144,6 +148,21 @@ def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path):
     assert "stage perception: done already" in r.output
     assert "stage vqa-nav: done already" in r.output
     assert load_checkpoint(out / "run" / "vqa-nav.pt")["kind"] == "vqa-nav"
+    again = json.loads((out / "stage_seconds.json").read_text())
+    assert again["cnn"] == times["cnn"]  # skipped stages keep what they cost the first time
+    # A stage interrupted part-way adds what it spent, so that its cost from nothing is kept.
+    import eqa.train.vqa_nav
+
+    def interrupted(*a, **k):
+        time.sleep(0.3)
+        raise KeyboardInterrupt
+
+    (out / "run" / "vqa-nav.pt").unlink()
+    monkeypatch.setattr(eqa.train.vqa_nav, "train_vqa_nav", interrupted)
+    r = runner.invoke(app, args)
+    assert r.exit_code != 0
+    after = json.loads((out / "stage_seconds.json").read_text())
+    assert after["vqa-nav"] >= times["vqa-nav"] + 0.25 and after["table"] == again["table"]
 
 
 def test_humannav_row_reads_recorded_demonstrations(tiny, tiny_run, tmp_path):

@@ -7,7 +7,10 @@ LSTM+Q -> PPO on LSTM+Q -> the answerer for navigators' frames (``vqa-nav.pt``, 
 ``eqa eval nav --ckpt OUT/run --nav-answerer`` answers with) -> the table on the test split (the
 paper's protocol: one VQA answers every row). The
 results folder holds ``data/`` (unless ``--data`` points elsewhere), ``run/`` (checkpoints,
-TensorBoard logs), ``configs.json`` (every stage's config) and ``table.md`` / ``table.json``.
+TensorBoard logs), ``configs.json`` (every stage's config), ``stage_seconds.json`` (each
+stage's seconds, summed over every invocation that worked on it, so a run resumed after an
+interruption still totals its cost from nothing; ``table.json`` repeats them with
+``total_seconds``) and ``table.md`` / ``table.json``.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from eqa.models.nav import MODELS
 from eqa.progress import silent
 
 DATASET_PRESET = {"tiny": "tiny", "cpu": "eqa-v1", "paper": "eqa-v1"}
+STAGE_SECONDS = "stage_seconds.json"  # in the results folder: {stage: seconds, summed over runs}
 
 
 @locked("out", "eqa reproduce")
@@ -55,18 +59,25 @@ def reproduce(
     run = out / "run"
     run.mkdir(parents=True, exist_ok=True)
     bar = progress or silent
-    timings: dict[str, float] = {}
+    # Seconds per stage over every invocation of this folder, an interrupted one's too (not a
+    # kill -9's), so that a run resumed across days still says what it cost from nothing.
+    times_file = out / STAGE_SECONDS
+    timings: dict[str, float] = json.loads(times_file.read_text()) if times_file.exists() else {}
     configs: dict[str, Any] = {"preset": preset, "seed": seed}
 
-    def stage(name: str, done: bool, fn) -> None:
+    def stage(name: str, done: bool, fn, resumes: bool = True) -> None:
         if done:
             log(f"stage {name}: done already, skipped")
             return
         log(f"stage {name}: running")
         t0 = time.perf_counter()
-        fn()
-        timings[name] = round(time.perf_counter() - t0, 1)
-        log(f"stage {name}: finished in {timings[name]:.0f} s")
+        before = timings.get(name, 0.0) if resumes else 0.0  # the table starts over
+        try:
+            fn()
+        finally:
+            timings[name] = round(before + time.perf_counter() - t0, 1)
+            atomic_write_text(times_file, json.dumps(timings, indent=1))
+        log(f"stage {name}: finished in {timings[name] - before:.0f} s")
 
     dcfg = load_config(DATASET_PRESET[preset], seed, houses)
     configs["dataset"] = asdict(dcfg)
@@ -112,7 +123,9 @@ def reproduce(
         result.update(eval_nav(data, run, "test", seed=seed, progress=bar))
         write_results(result, out)
 
-    stage("table", False, table)
+    stage("table", False, table, resumes=False)
     result["stage_seconds"] = timings
+    result["total_seconds"] = round(sum(timings.values()), 1)
+    log(f"all stages: {result['total_seconds'] / 3600:.2f} hours of work ({STAGE_SECONDS})")
     write_results(result, out)
     return result
