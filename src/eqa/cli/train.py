@@ -115,8 +115,8 @@ def perception(
     bf16: bool | None = typer.Option(
         None,
         "--bf16/--no-bf16",
-        help="Compute in bfloat16 (CPU autocast; ~1.8x faster with AVX-512 BF16); override"
-        " the preset.",
+        help="Compute in bfloat16 (CPU autocast; 1.4-1.9x faster with AVX-512 BF16);"
+        " override the preset.",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
 ) -> None:

@@ -17,8 +17,9 @@ is on, are what tell the two apart.
 
 ``stages`` sets the encoder's channels and ``width`` the decoder's (a wider network sees small
 objects better and costs more per frame), and ``bf16`` computes in bfloat16 (CPU autocast,
-weights kept in float32; outputs in float32): on a CPU with AVX-512 BF16 it trains about 1.8x
-and infers about 1.8x faster than float32 (``docs/BENCHMARKS.md``). A network computes the same
+weights kept in float32; outputs in float32): on a CPU with AVX-512 BF16 it trains 1.4x (these
+channels) to 1.9x (twice as wide) and infers 1.9x faster than float32
+(``bench/perception_speed.py``, ``docs/BENCHMARKS.md``). A network computes the same
 way in training and in use: its checkpoint's config rebuilds it
 (:func:`eqa.models.checkpoint.load_perception`).
 """

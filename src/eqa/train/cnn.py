@@ -89,8 +89,8 @@ class CNNConfig:
     decoder_width: int = 0
     """Perception only: the decoder's channels (0: the network's 32)."""
     bf16: bool = False
-    """Perception only: compute in bfloat16 (CPU autocast, float32 weights), about 1.8x faster
-    on a CPU with AVX-512 BF16; the network then infers the same way."""
+    """Perception only: compute in bfloat16 (CPU autocast, float32 weights), 1.4-1.9x faster
+    to train on a CPU with AVX-512 BF16; the network then infers the same way."""
     init: str = ""
     """A checkpoint of the same kind (``cnn.pt`` or ``perception.pt``) whose weights the run
     starts from instead of a fresh initialisation: the run fine-tunes it."""
