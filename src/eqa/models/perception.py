@@ -16,7 +16,7 @@ about 90 px of the 160 px frame, so a bare wall up close looks like a wall acros
 is on, are what tell the two apart.
 
 ``stages`` sets the encoder's channels and ``width`` the decoder's (a wider network sees small
-objects better and costs more per frame), and ``bf16`` computes in bfloat16 (CPU autocast,
+objects better and costs more per frame), and ``bf16`` computes in bfloat16 (autocast,
 weights kept in float32; outputs in float32): on a CPU with AVX-512 BF16 it trains 1.4x (these
 channels) to 1.9x (twice as wide) and infers 1.9x faster than float32
 (``bench/perception_speed.py``, ``docs/BENCHMARKS.md``). A network computes the same
@@ -78,8 +78,8 @@ class PerceptionNet(nn.Module):
 
     def forward(self, rgb: torch.Tensor) -> dict[str, torch.Tensor]:
         """Seg logits (B, K, h, w), depth (B, h, w) and RGB (B, 3, h, w), in float32."""
-        if self.bf16 and rgb.device.type == "cpu":
-            with torch.autocast("cpu", dtype=torch.bfloat16):
+        if self.bf16:
+            with torch.autocast(rgb.device.type, dtype=torch.bfloat16):
                 out = self._forward(rgb)
             return {k: v.float() for k, v in out.items()}
         return self._forward(rgb)
