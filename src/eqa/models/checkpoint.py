@@ -182,7 +182,9 @@ def load_perception(path) -> PerceptionNet:
     _expect(path, ck, ("perception",))
     model = PerceptionNet(len(SEMANTIC_NAMES), **perception_arch(ck.get("config") or {}))
     _load_state(path, model, ck["model"], "eqa train perception")
-    model.eval().to(memory_format=torch.channels_last)
+    # Channels-last weights (torch's stubs lack the keyword): what oneDNN's bfloat16 kernels
+    # are fast in; a float32 network's outputs are unchanged to the bit.
+    model.eval().to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     for p in model.parameters():
         p.requires_grad_(False)
     return model
