@@ -1,4 +1,5 @@
-"""The README's "Reading the table" lines: per spawn, the best own-camera row against Forward-only.
+"""The README's "Reading the table" lines: per spawn, the best own-camera row against Forward-only
+and, where the table has it, against Question-only (the question alone, no frame).
 
 Usage: .venv/bin/python bench/table_summary.py results/cpu/table.json
 
@@ -12,7 +13,9 @@ from __future__ import annotations
 import json
 import sys
 
-NOT_OWN_CAMERA = ("Forward-only", "Random", "ShortestPath+VQA", "Modular-True", "HumanNav")
+NOT_OWN_CAMERA = (
+    "Forward-only", "Random", "Question-only", "ShortestPath+VQA", "Modular-True", "HumanNav"
+)  # fmt: skip
 
 
 def _cell(c: dict, key: str, pct: bool) -> tuple[str, float, float]:
@@ -36,10 +39,16 @@ def main(path: str) -> None:
         fa, _, fhi = _cell(fwd, "accuracy", True)
         d, _, dhi = _cell(rows[bd][sp], "d_T", False)
         fd, fdlo, _ = _cell(fwd, "d_T", False)
+        blind = ""
+        if "Question-only" in rows:
+            qa, qlo, qhi = _cell(rows["Question-only"][sp], "accuracy", True)
+            _, _, ahi = _cell(rows[ba][sp], "accuracy", True)
+            side = "above" if alo > qhi else "below" if ahi < qlo else "overlap"
+            blind = f", Question-only {qa} ({side})"
         print(
             f"  - T-{sp[1:]}: best accuracy {ba} {a} vs Forward-only {fa} (intervals "
-            f"{'apart' if alo > fhi else 'overlap'}); lowest d_T {bd} {d} vs Forward-only {fd} "
-            f"({'apart' if dhi < fdlo else 'overlap'})"
+            f"{'apart' if alo > fhi else 'overlap'}){blind}; lowest d_T {bd} {d} vs Forward-only "
+            f"{fd} ({'apart' if dhi < fdlo else 'overlap'})"
         )
 
 

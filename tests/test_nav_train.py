@@ -65,12 +65,14 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     r = runner.invoke(app, [*args, "--workers", "1", "--nav-answerer"])
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)
-    assert out["answerers"] == {"ShortestPath+VQA": "vqa.pt", "others": "vqa-nav.pt"}
+    assert out["answerers"] == {
+        "ShortestPath+VQA": "vqa.pt", "Question-only": "blind.pt", "others": "vqa-nav.pt"
+    }  # fmt: skip
     # The oracle row keeps the paper's VQA: its answers do not change.
     assert out["rows"]["ShortestPath+VQA"] == paper_vqa["rows"]["ShortestPath+VQA"]
     rows = {"Reactive", "LSTM", "Reactive+Q", "LSTM+Q", "PACMAN+Q", "PACMAN-RL+Q",
             "LSTM+Q-DAgger", "LSTM+Q-PPO", "Modular-True", "Forward-only", "Random",
-            "ShortestPath+VQA"}  # fmt: skip
+            "Question-only", "ShortestPath+VQA"}  # fmt: skip
     # Modular-CNN needs perception.pt, which this run has not trained: left out by default.
     assert set(out["rows"]) == rows and out["questions"] > 0
     for row in rows:
@@ -97,6 +99,47 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     r2 = runner.invoke(app, [*args, "--workers", "2"])
     assert r2.exit_code == 0, r2.output
     assert json.loads(r2.stdout)["rows"] == out["rows"]
+
+
+def test_the_question_only_row_answers_with_the_blind_model_where_it_was_spawned(
+    tiny, tiny_run, tmp_path
+):
+    import torch
+
+    from eqa.data.format import load_dataset
+    from eqa.evaluate.nav import eval_nav
+    from eqa.models.checkpoint import load_answerer
+    from eqa.models.cnn import Encoder
+    from eqa.models.vqa import predict_answers
+    from eqa.questions.vocab import question_tokens
+
+    res = eval_nav(tiny, tiny_run, "test", rows=["Question-only", "Forward-only"], workers=1)
+    assert res["answerers"]["Question-only"] == "blind.pt"
+    # What the question-only model answers for the test questions, computed here directly.
+    d = load_dataset(tiny)
+    test = [q for h in sorted(d["splits"]["test"]) for q in d["questions"].get(h, [])]
+    size = load_checkpoint(tiny_run / "cnn.pt")["config"]["size"]
+    blind = load_answerer(tiny_run / "blind.pt", d, Encoder.feature_dim(size), kind="blind")[0]
+    tokens = question_tokens([q["question"] for q in test], d["vocab"]["questions"])
+    scores = predict_answers(blind, tokens, torch.zeros(len(test), 5, Encoder.feature_dim(size)))
+    acc = np.mean(scores.argmax(1) == np.array([q["answer"] for q in test]))
+    for s in SPAWNS:
+        c = res["rows"]["Question-only"][s]
+        assert c["episodes"] == len(test) and c["accuracy"] == pytest.approx(acc)
+        # It stops at once: no step taken, so it ends where it was spawned.
+        assert c["stop"] == 1.0 and c["actions"] == 1.0 and c["d_T"] == pytest.approx(c["d_0"])
+        assert c["visible"] in (0.0,) or np.isnan(c["visible"])  # it sees no frame
+        assert res["rows"]["Forward-only"][s]["d_T"] != pytest.approx(c["d_T"])
+    # A run without the question-only model leaves the row out, or names the file and the fix.
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    (run / "blind.pt").unlink()
+    assert "Question-only" not in eval_nav(tiny, run, "test", rows=None, workers=1,
+                                           max_questions=2)["rows"]  # fmt: skip
+    r = runner.invoke(app, ["eval", "nav", "--data", str(tiny), "--ckpt", str(run),
+                            "--row", "Question-only"])  # fmt: skip
+    assert r.exit_code != 0
+    assert "blind.pt" in r.output and "eqa train vqa --model blind" in r.output
 
 
 def test_eval_nav_names_missing_checkpoints(tiny, tiny_run, tmp_path):

@@ -146,7 +146,7 @@ NAV_MODELS = ("reactive", "lstm", "reactive-q", "lstm-q", "pacman")
 ANSWER_MODELS = ("vqa", "blind")
 NAV_ROWS = ("Reactive", "LSTM", "Reactive+Q", "LSTM+Q", "PACMAN+Q", "PACMAN-RL+Q", "LSTM+Q-DAgger",
             "LSTM+Q-PPO", "Modular-CNN", "Modular-True", "Forward-only", "Random",
-            "ShortestPath+VQA", "HumanNav")  # fmt: skip
+            "Question-only", "ShortestPath+VQA", "HumanNav")  # fmt: skip
 
 
 def _preset_names(config: str) -> tuple[str, ...]:

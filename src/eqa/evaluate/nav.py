@@ -15,6 +15,12 @@ model answers from its last 5 frames. Metrics per row and spawn (REFERENCE.md, "
   that gets there but does not look is told apart from one that does not get there;
 - ``mean_rank`` and ``accuracy`` of the true answer (ties do not count against it).
 
+The Question-only row does not move (it stops where it is spawned) and answers with the
+question-only model (``blind.pt``, ``eqa train vqa --model blind``), which sees no frame: a
+navigator's answers beat it only where looking around pays at all. It keeps that model with
+``--nav-answerer``, as ShortestPath+VQA keeps the paper's VQA, and is left out when the run has
+no ``blind.pt``.
+
 The HumanNav row replays the finished episodes people drove in ``eqa web`` (``DATA/demos.sqlite``,
 :mod:`eqa.data.demos`) through the same runner; its cells add ``n`` (episodes), ``operators``
 and ``human_accuracy`` (the people's own answers, beside the VQA's ``accuracy`` from their frames).
@@ -46,6 +52,7 @@ from eqa.models.checkpoint import (
 from eqa.models.cnn import Encoder
 from eqa.parallel import default_workers, imap
 from eqa.progress import silent
+from eqa.rollout.agents import QUESTION_ONLY
 from eqa.rollout.episodes import VISIBLE_SHARE, Episode, HouseJob, RolloutWorker
 from eqa.rollout.modular import MODULAR_ROWS, PERCEPTION_CKPT
 
@@ -60,13 +67,14 @@ LEARNED = {
     "LSTM+Q-DAgger": "nav_lstm-q-dagger.pt",
     "LSTM+Q-PPO": "nav_lstm-q-ppo.pt",
 }
-BASELINES = ("Forward-only", "Random", "ShortestPath+VQA")
+BASELINES = ("Forward-only", "Random", QUESTION_ONLY, "ShortestPath+VQA")
 ROWS = (*LEARNED, *MODULAR_ROWS, *BASELINES, "HumanNav")
 METRICS = ("d_0", "d_T", "d_delta", "d_min", "d_goal_center", "r_T", "r_e", "stop",
            "visible", "mean_rank", "accuracy")  # fmt: skip
 CI_METRICS = ("d_T", "d_delta", "visible", "mean_rank", "accuracy")
 HUMAN_DB = "demos.sqlite"
 NAV_ANSWERER = "vqa-nav.pt"  # answers for the navigating rows with --nav-answerer
+BLIND = "blind.pt"  # the Question-only row's answerer
 
 # The paper's Table 1 (Das et al. 2018), T-10 / T-30 / T-50; None where it has no entry.
 PAPER: dict[str, dict[str, tuple]] = {
@@ -218,7 +226,9 @@ def eval_nav(
     navs = resolve_checkpoints(ckpt_dir)
     perception = ckpt_dir / PERCEPTION_CKPT
     modular = [r for r in MODULAR_ROWS if r != "Modular-CNN" or perception.exists()]
-    wanted = list(rows) if rows else [*navs, *modular, *BASELINES, "HumanNav"]
+    blind = ckpt_dir / BLIND
+    baselines = [r for r in BASELINES if r != QUESTION_ONLY or blind.exists()]
+    wanted = list(rows) if rows else [*navs, *modular, *baselines, "HumanNav"]
     unknown = [r for r in wanted if r not in ROWS]
     if unknown:
         raise ValueError(f"unknown rows {unknown}; choose from {', '.join(ROWS)}")
@@ -236,6 +246,13 @@ def eval_nav(
                 f"with `eqa train perception --run {ckpt_dir}`, or leave that row out"
             )
         load_perception(perception)
+    if QUESTION_ONLY in wanted:
+        if not blind.exists():
+            raise FileNotFoundError(
+                f"{blind}: missing (the {QUESTION_ONLY} row's answerer); train it with "
+                f"`eqa train vqa --model blind --run {ckpt_dir}`, or leave that row out"
+            )
+        load_answerer(blind, dataset, answerer_dim(ckpt_dir), kind="blind")
     # Every checkpoint says what it is: a file renamed to another row's name is refused here,
     # before any worker starts (nav_lstm.pt copied to nav_pacman.pt is not PACMAN+Q).
     kinds = {r: nav_kind(r) for r in navs if r in wanted}
@@ -287,6 +304,7 @@ def eval_nav(
         "navigators": {r: str(p) for r, p in navs.items() if r in run_rows},
         "kinds": kinds,
         "nav_vqa_ckpt": str(nav_vqa) if nav_answerer else None,
+        "blind_ckpt": str(blind) if QUESTION_ONLY in run_rows else None,
     }
     if nav_answerer:
         notes.append(
@@ -349,6 +367,7 @@ def eval_nav(
         checkpoints=str(ckpt_dir),
         answerers={
             "ShortestPath+VQA": "vqa.pt",
+            **({QUESTION_ONLY: BLIND} if QUESTION_ONLY in run_rows else {}),
             "others": NAV_ANSWERER if nav_answerer else "vqa.pt",
         },  # fmt: skip
         notes=notes,

@@ -71,6 +71,19 @@ class ForwardAgent(Agent):
         return forced if forced is not None else np.full(len(idx), FORWARD)
 
 
+class StayAgent(Agent):
+    """Question-only: stops where it is spawned; the question-only model answers, seeing nothing.
+
+    The baseline that every navigator must beat for looking around to pay at all: from T-50
+    the paper's VQA on a navigator's last frames answers below what the question alone gives.
+    """
+
+    needs_features = False
+
+    def _act(self, idx, feats, forced):
+        return forced if forced is not None else np.full(len(idx), STOP)
+
+
 class RandomAgent(Agent):
     """Uniformly random among the four actions (so it usually stops within a few steps)."""
 
@@ -257,6 +270,7 @@ def make_agent(model: torch.nn.Module, **kw) -> Agent:
 
 
 REPLAYED = ("ShortestPath+VQA", "HumanNav")  # rows that replay given actions
+QUESTION_ONLY = "Question-only"  # the row that answers with the question-only (blind) model
 
 
 def row_agent(row: str, models: dict[str, torch.nn.Module], seed: int, sample: bool) -> Agent:
@@ -265,6 +279,8 @@ def row_agent(row: str, models: dict[str, torch.nn.Module], seed: int, sample: b
         return ForwardAgent()
     if row == "Random":
         return RandomAgent()
+    if row == QUESTION_ONLY:
+        return StayAgent()
     if row in REPLAYED:
         return ReplayAgent()
     if row not in models:

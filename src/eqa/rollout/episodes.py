@@ -41,7 +41,7 @@ from eqa.models.nav import N_FRAMES, START, STOP
 from eqa.parallel import WorkerPool, default_workers
 from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
-from eqa.rollout.agents import Agent, RandomAgent, ReplayAgent, row_agent
+from eqa.rollout.agents import QUESTION_ONLY, Agent, RandomAgent, ReplayAgent, row_agent
 from eqa.rollout.modular import (
     MODULAR_ROWS,
     PERCEPTION_CKPT,
@@ -211,12 +211,14 @@ class RolloutWorker:
         navigators: dict[str, str],
         kinds: dict | None = None,
         nav_vqa_ckpt: str | None = None,
+        blind_ckpt: str | None = None,
     ):
         """Load the dataset, the encoder, the answerer, a renderer and ``navigators`` (by row).
 
         ``kinds``: per row, the navigator its checkpoint must hold ("pacman-rl", ...).
         ``nav_vqa_ckpt``: an answerer trained on navigators' own frames ("vqa-nav"); when given
         it answers for every row but ShortestPath+VQA, which keeps the paper's VQA.
+        ``blind_ckpt``: the question-only model, which answers for the Question-only row.
         """
         self.data_dir = Path(data_dir)
         self.dataset = load_dataset(data_dir, check_houses=False)
@@ -229,6 +231,9 @@ class RolloutWorker:
             load_answerer(nav_vqa_ckpt, self.dataset, dim, kind="vqa-nav")[0]
             if nav_vqa_ckpt
             else None
+        )
+        self.blind = (
+            load_answerer(blind_ckpt, self.dataset, dim, kind="blind")[0] if blind_ckpt else None
         )
         self.renderer = Renderer(self.size)
         self.cnn_ckpt = cnn_ckpt
@@ -447,8 +452,17 @@ class RolloutWorker:
                     sel = torch.from_numpy(np.flatnonzero(own))
                     logits, att = self.nav_vqa(tokens[sel], f[sel])
                     scores[own], attention[own] = logits.numpy(), att.numpy()
+            blind = np.array([e.row == QUESTION_ONLY for e in runs])
+            if blind.any():
+                if self.blind is None:
+                    raise ValueError(f"row {QUESTION_ONLY} needs the worker's blind_ckpt")
+                sel = torch.from_numpy(np.flatnonzero(blind))
+                scores[blind] = self.blind(tokens[sel], f[sel])[0].numpy()
+                attention[blind] = 0.0  # it reads no frame
         fields, centres = {}, {}
-        shares = self._target_shares(runs, last)
+        # The question-only model sees no frame: the object is in view in none of its frames.
+        seen = [[] if e.row == QUESTION_ONLY else fr for e, fr in zip(runs, last, strict=True)]
+        shares = self._target_shares(runs, seen)
         out = []
         for k, (e, sc, vis) in enumerate(zip(runs, scores, shares, strict=True)):
             q = e.q
