@@ -5,8 +5,9 @@ Usage: .venv/bin/python bench/answerers.py PAPER.json NAV.json, as in
 
 The first table is ``eqa eval nav`` (one VQA for every row), the second the same episodes with
 ``--nav-answerer`` (ShortestPath+VQA keeps the paper's VQA in both). Prints one markdown row per
-navigator: accuracy T-10 / T-30 / T-50 with each, the change, and the gap to Forward-only and to
-ShortestPath+VQA with the nav answerer.
+navigator: accuracy T-10 / T-30 / T-50 with each, the change, and the gap to Forward-only, to
+Question-only (the question-only model, which keeps its answers in both; where the tables have
+it) and to ShortestPath+VQA with the nav answerer.
 """
 
 from __future__ import annotations
@@ -33,16 +34,18 @@ def main(paper_path: str, nav_path: str) -> None:
     paper = json.load(open(paper_path))["rows"]
     nav = json.load(open(nav_path))["rows"]
     fwd, oracle = _accs(nav["Forward-only"]), _accs(nav["ShortestPath+VQA"])
-    print("| row | paper VQA | vqa-nav | change | vs Forward-only | vs ShortestPath+VQA |")
-    print("|---|---|---|---|---|---|")
+    blind = _accs(nav["Question-only"]) if "Question-only" in nav else None
+    head = ["row", "paper VQA", "vqa-nav", "change", "vs Forward-only"]
+    head += ["vs Question-only"] * (blind is not None) + ["vs ShortestPath+VQA"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
     for row, cells in nav.items():
-        if row not in paper or row == "ShortestPath+VQA":
+        if row not in paper or row in ("ShortestPath+VQA", "Question-only"):
             continue
         a, b = _accs(paper[row]), _accs(cells)
-        print(
-            f"| {row} | {_join(a)} | {_join(b)} | {_join(_diff(a, b), True)} "
-            f"| {_join(_diff(fwd, b), True)} | {_join(_diff(oracle, b), True)} |"
-        )
+        vs = [_diff(fwd, b)] + ([_diff(blind, b)] if blind is not None else []) + [_diff(oracle, b)]
+        cols = [row, _join(a), _join(b), _join(_diff(a, b), True)]
+        print("| " + " | ".join(cols + [_join(v, True) for v in vs]) + " |")
 
 
 if __name__ == "__main__":

@@ -100,12 +100,17 @@ def nav(
     nav_answerer: bool = typer.Option(
         False,
         "--nav-answerer",
-        help="Answer with CKPT/vqa-nav.pt (`eqa train vqa-nav`) for every row but the expert's.",
+        help="Answer with CKPT/vqa-nav.pt (`eqa train vqa-nav`) for every row but the expert's"
+        " and Question-only's.",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     ray: str | None = ray_option(),
 ) -> None:
-    """The paper's table: navigate from T-10 / T-30 / T-50, then answer from the last 5 frames."""
+    """The paper's table: navigate from T-10 / T-30 / T-50, then answer from the last 5 frames.
+
+    Beside the navigators: Forward-only, Random, Question-only (no move, the question-only
+    model, CKPT/blind.pt), ShortestPath+VQA (the expert's path) and HumanNav (DATA/demos.sqlite).
+    """
     from eqa.evaluate.nav import eval_nav, write_results
 
     try:
