@@ -5,7 +5,9 @@ Usage: .venv/bin/python bench/table_summary.py results/cpu/table.json
 
 "Own camera" leaves out the oracles (ShortestPath+VQA, Modular-True's simulator perception),
 the blind baselines and HumanNav, as issue 15's "best navigator" does. Accuracy and d_T with the
-95% bootstrap intervals of ``table.json``; "apart" when the intervals do not overlap.
+95% bootstrap intervals of ``table.json``; "apart" when the intervals do not overlap; "paired"
+(tables that have it): the difference from the baseline question by question and its 95%
+interval, the sharper test of the same claim.
 """
 
 from __future__ import annotations
@@ -44,12 +46,24 @@ def main(path: str) -> None:
             qa, qlo, qhi = _cell(rows["Question-only"][sp], "accuracy", True)
             _, _, ahi = _cell(rows[ba][sp], "accuracy", True)
             side = "above" if alo > qhi else "below" if ahi < qlo else "overlap"
-            blind = f", Question-only {qa} ({side})"
+            blind = f", Question-only {qa} ({side}{_paired(rows[ba][sp], 'Question-only')})"
         print(
             f"  - T-{sp[1:]}: best accuracy {ba} {a} vs Forward-only {fa} (intervals "
-            f"{'apart' if alo > fhi else 'overlap'}){blind}; lowest d_T {bd} {d} vs Forward-only "
-            f"{fd} ({'apart' if dhi < fdlo else 'overlap'})"
+            f"{'apart' if alo > fhi else 'overlap'}{_paired(rows[ba][sp], 'Forward-only')})"
+            f"{blind}; lowest d_T {bd} {d} vs Forward-only {fd} "
+            f"({'apart' if dhi < fdlo else 'overlap'}"
+            f"{_paired(rows[bd][sp], 'Forward-only', 'd_T')})"
         )
+
+
+def _paired(cell: dict, base: str, key: str = "accuracy") -> str:
+    """ "; paired +x (lo to hi)": the cell's difference from ``base`` question by question."""
+    p = cell.get("paired", {}).get(base)
+    if p is None:
+        return ""
+    lo, hi = p["ci95"][key]
+    scale, unit = (100, " points") if key == "accuracy" else (1, " m")
+    return f"; paired {p[key] * scale:+.1f}{unit}, {lo * scale:+.1f} to {hi * scale:+.1f}"
 
 
 if __name__ == "__main__":

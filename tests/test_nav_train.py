@@ -129,7 +129,18 @@ def test_the_question_only_row_answers_with_the_blind_model_where_it_was_spawned
         # It stops at once: no step taken, so it ends where it was spawned.
         assert c["stop"] == 1.0 and c["actions"] == 1.0 and c["d_T"] == pytest.approx(c["d_0"])
         assert c["visible"] in (0.0,) or np.isnan(c["visible"])  # it sees no frame
-        assert res["rows"]["Forward-only"][s]["d_T"] != pytest.approx(c["d_T"])
+        fwd = res["rows"]["Forward-only"][s]
+        assert fwd["d_T"] != pytest.approx(c["d_T"])
+        # Paired over the same questions: the difference of the two rows' means, with an
+        # interval around it; a row is not compared with itself.
+        vs = fwd["paired"]["Question-only"]
+        assert set(fwd["paired"]) == {"Question-only"} and set(c["paired"]) == {"Forward-only"}
+        assert vs["questions"] == len(test)
+        assert vs["accuracy"] == pytest.approx(fwd["accuracy"] - acc)
+        assert vs["d_T"] == pytest.approx(fwd["d_T"] - c["d_T"])
+        assert c["paired"]["Forward-only"]["accuracy"] == pytest.approx(-vs["accuracy"])
+        lo, hi = vs["ci95"]["accuracy"]
+        assert lo <= vs["accuracy"] <= hi
     # A run without the question-only model leaves the row out, or names the file and the fix.
     run = tmp_path / "run"
     shutil.copytree(tiny_run, run)

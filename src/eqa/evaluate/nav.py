@@ -13,7 +13,11 @@ model answers from its last 5 frames. Metrics per row and spawn (REFERENCE.md, "
 - ``visible`` (a diagnostic): share of object questions whose target object covers at least 1%
   of the pixels of one of the 5 frames the answerer sees (the semantic render), so that a row
   that gets there but does not look is told apart from one that does not get there;
-- ``mean_rank`` and ``accuracy`` of the true answer (ties do not count against it).
+- ``mean_rank`` and ``accuracy`` of the true answer (ties do not count against it);
+- ``paired`` (where the table has the baseline): per baseline (Forward-only, Question-only), the
+  row's accuracy and d_T less the baseline's on the same questions from the same spawn, with a
+  95% bootstrap interval of that per-question difference. Two rows whose own intervals overlap
+  may still differ: the paired interval is the test of "this row beats walking forward".
 
 The Question-only row does not move (it stops where it is spawned) and answers with the
 question-only model (``blind.pt``, ``eqa train vqa --model blind``), which sees no frame: a
@@ -72,6 +76,8 @@ ROWS = (*LEARNED, *MODULAR_ROWS, *BASELINES, "HumanNav")
 METRICS = ("d_0", "d_T", "d_delta", "d_min", "d_goal_center", "r_T", "r_e", "stop",
            "visible", "mean_rank", "accuracy")  # fmt: skip
 CI_METRICS = ("d_T", "d_delta", "visible", "mean_rank", "accuracy")
+PAIRED_BASELINES = ("Forward-only", QUESTION_ONLY)  # rows compared question by question
+PAIRED_METRICS = ("accuracy", "d_T")
 HUMAN_DB = "demos.sqlite"
 NAV_ANSWERER = "vqa-nav.pt"  # answers for the navigating rows with --nav-answerer
 BLIND = "blind.pt"  # the Question-only row's answerer
@@ -147,7 +153,32 @@ def aggregate(episodes: list[Episode], types: dict[str, str]) -> dict[str, Any]:
             by_type.setdefault(key[0], {}).setdefault(key[2], {})[key[1]] = cell
     order = {r: k for k, r in enumerate(ROWS)}
     rows = dict(sorted(rows.items(), key=lambda kv: order.get(kv[0], len(order))))
+    _paired(episodes, rows)
     return {"rows": rows, "by_type": by_type}
+
+
+def _paired(episodes: list[Episode], rows: dict[str, Any]) -> None:
+    """Add each cell's ``paired`` differences from the baselines (see the module docstring)."""
+    per: dict[tuple[str, str], dict[str, dict]] = {}
+    for e in episodes:
+        if e.row != "HumanNav":  # people drove a few questions, some twice: not paired
+            per.setdefault((e.row, e.spawn), {})[e.question] = episode_metrics(e)
+    for (row, sp), mine in per.items():
+        paired = {}
+        for base in PAIRED_BASELINES:
+            theirs = per.get((base, sp))
+            if base == row or theirs is None:
+                continue
+            common = [q for q in mine if q in theirs]
+            out: dict[str, Any] = {"questions": len(common), "ci95": {}}
+            for k in PAIRED_METRICS:
+                d = np.array([mine[q][k] - theirs[q][k] for q in common], dtype=float)
+                d = d[np.isfinite(d)]
+                out[k] = float(d.mean()) if len(d) else float("nan")
+                out["ci95"][k] = bootstrap_ci(d)
+            paired[base] = out
+        if paired:
+            rows[row][sp]["paired"] = paired
 
 
 def human_replays(data_dir, questions: set[str]) -> list[Demonstration]:
