@@ -98,7 +98,14 @@ def test_modular_rows_run_in_the_table_and_the_true_perception_one_finds_objects
     assert mod["stop"] >= 0.6
     assert mod["visible"] > fwd["visible"]
     again = eval_nav(tiny, tiny_run, "test", rows=["Modular-True"], workers=2)
-    assert again["rows"]["Modular-True"] == res["rows"]["Modular-True"]
+    # The same episodes, so the same cells; only the paired differences from Forward-only,
+    # which this run left out, are missing.
+    alone = again["rows"]["Modular-True"]
+    assert all("paired" not in c for c in alone.values())
+    assert alone == {
+        sp: {k: v for k, v in c.items() if k != "paired"}
+        for sp, c in res["rows"]["Modular-True"].items()
+    }
 
 
 def test_perception_trains_and_drives_the_modular_cnn_row(tiny, tiny_run, tmp_path):

@@ -68,8 +68,13 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     assert out["answerers"] == {
         "ShortestPath+VQA": "vqa.pt", "Question-only": "blind.pt", "others": "vqa-nav.pt"
     }  # fmt: skip
-    # The oracle row keeps the paper's VQA: its answers do not change.
-    assert out["rows"]["ShortestPath+VQA"] == paper_vqa["rows"]["ShortestPath+VQA"]
+    # The oracle row keeps the paper's VQA: its answers do not change (that run had no
+    # baseline to pair it with).
+    oracle = out["rows"]["ShortestPath+VQA"]
+    assert {sp: {k: v for k, v in c.items() if k != "paired"} for sp, c in oracle.items()} == (
+        paper_vqa["rows"]["ShortestPath+VQA"]
+    )
+    assert all(set(c["paired"]) == {"Forward-only", "Question-only"} for c in oracle.values())
     rows = {"Reactive", "LSTM", "Reactive+Q", "LSTM+Q", "PACMAN+Q", "PACMAN-RL+Q",
             "LSTM+Q-DAgger", "LSTM+Q-PPO", "Modular-True", "Forward-only", "Random",
             "Question-only", "ShortestPath+VQA"}  # fmt: skip
