@@ -27,7 +27,7 @@ from eqa.models.checkpoint import load_answerer
 from eqa.models.cnn import Encoder
 from eqa.models.vqa import predict_answers
 from eqa.rollout import modular
-from eqa.rollout.episodes import HouseJob
+from eqa.rollout.episodes import VISIBLE_SHARE, HouseJob
 from eqa.sim.agent import N_HEADINGS
 from eqa.train.vqa_nav import stack_episodes
 from modular_common import parser, patch, val_houses, worker
@@ -93,7 +93,7 @@ def main() -> None:
     hit = np.array([found[(e.question, e.spawn)] for e in eps])
     look = np.array([seen[(e.question, e.spawn)] for e in eps])
     stopped = np.array([e.stopped for e in eps])
-    vis = np.array([e.visible >= 0.01 if np.isfinite(e.visible) else False for e in eps])
+    vis = np.array([e.visible >= VISIBLE_SHARE if np.isfinite(e.visible) else False for e in eps])
     spawn = np.array([e.spawn for e in eps])
     for sp in ("T10", "T30", "T50"):
         s = spawn == sp

@@ -133,7 +133,7 @@ def test_the_question_only_row_answers_with_the_blind_model_where_it_was_spawned
         assert c["episodes"] == len(test) and c["accuracy"] == pytest.approx(acc)
         # It stops at once: no step taken, so it ends where it was spawned.
         assert c["stop"] == 1.0 and c["actions"] == 1.0 and c["d_T"] == pytest.approx(c["d_0"])
-        assert c["visible"] in (0.0,) or np.isnan(c["visible"])  # it sees no frame
+        assert c["visible"] == 0.0 or np.isnan(c["visible"])  # it sees no frame
         fwd = res["rows"]["Forward-only"][s]
         assert fwd["d_T"] != pytest.approx(c["d_T"])
         # Paired over the same questions: the difference of the two rows' means, with an

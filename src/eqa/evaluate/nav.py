@@ -136,10 +136,13 @@ def episode_metrics(e: Episode) -> dict[str, float]:
 def aggregate(episodes: list[Episode], types: dict[str, str]) -> dict[str, Any]:
     """Mean metrics (and 95% bootstrap intervals) per row and spawn, and per question type."""
     groups: dict[tuple, list[dict]] = {}
+    by_question: dict[tuple[str, str], dict[str, dict]] = {}  # (row, spawn) -> question -> m
     for e in episodes:
         m = episode_metrics(e)
         groups.setdefault((e.row, e.spawn), []).append(m)
         groups.setdefault((e.row, e.spawn, types[e.question]), []).append(m)
+        if e.row != "HumanNav":  # people drove a few questions, some twice: not paired
+            by_question.setdefault((e.row, e.spawn), {})[e.question] = m
     rows: dict[str, Any] = {}
     by_type: dict[str, Any] = {}
     for key, ms in sorted(groups.items()):
@@ -153,16 +156,15 @@ def aggregate(episodes: list[Episode], types: dict[str, str]) -> dict[str, Any]:
             by_type.setdefault(key[0], {}).setdefault(key[2], {})[key[1]] = cell
     order = {r: k for k, r in enumerate(ROWS)}
     rows = dict(sorted(rows.items(), key=lambda kv: order.get(kv[0], len(order))))
-    _paired(episodes, rows)
+    _paired(by_question, rows)
     return {"rows": rows, "by_type": by_type}
 
 
-def _paired(episodes: list[Episode], rows: dict[str, Any]) -> None:
-    """Add each cell's ``paired`` differences from the baselines (see the module docstring)."""
-    per: dict[tuple[str, str], dict[str, dict]] = {}
-    for e in episodes:
-        if e.row != "HumanNav":  # people drove a few questions, some twice: not paired
-            per.setdefault((e.row, e.spawn), {})[e.question] = episode_metrics(e)
+def _paired(per: dict[tuple[str, str], dict[str, dict]], rows: dict[str, Any]) -> None:
+    """Add each cell's ``paired`` differences from the baselines (see the module docstring).
+
+    ``per``: (row, spawn) -> question -> that episode's :func:`episode_metrics`.
+    """
     for (row, sp), mine in per.items():
         paired = {}
         for base in PAIRED_BASELINES:

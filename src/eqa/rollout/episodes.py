@@ -447,7 +447,7 @@ class RolloutWorker:
             logits, att = self.vqa(tokens, f)
             scores, attention = logits.numpy(), att.numpy()
             if self.nav_vqa is not None:
-                own = np.array([e.row != PAPER_ANSWERER_ROW for e in runs])
+                own = np.array([e.row not in (PAPER_ANSWERER_ROW, QUESTION_ONLY) for e in runs])
                 if own.any():
                     sel = torch.from_numpy(np.flatnonzero(own))
                     logits, att = self.nav_vqa(tokens[sel], f[sel])
