@@ -296,3 +296,27 @@ def test_gae_matches_the_recursion_and_ignores_padding():
     assert adv[0, 0].item() == 0 and adv[0, 3].item() == 0  # warm-up and padding
     assert adv[1, 0].item() == pytest.approx(0.5 - 0.4)
     assert torch.allclose(ret[own], (adv + values)[own])
+
+
+def test_rl_rollouts_come_back_in_job_order_whatever_the_workers(tiny, tiny_run):
+    """run_jobs deals the largest job first to the next free worker; results keep job order."""
+    from eqa.data.format import load_dataset
+    from eqa.rollout.episodes import HouseJob, job_cost, run_jobs, run_pool
+
+    d = load_dataset(tiny)
+    jobs = [
+        HouseJob(h, [q["id"] for q in d["questions"][h]][:n], [sp], ["Random", "Forward-only"],
+                 seed=k, repeats=2)
+        for k, (h, n, sp) in enumerate(
+            (h, n, sp) for h in sorted(d["splits"]["train"])[:2]
+            for n, sp in ((1, "T10"), (3, "T50")))
+    ]  # fmt: skip
+    assert job_cost(jobs[1]) > job_cost(jobs[0])  # the second job is dealt first
+    runs = []
+    for workers in (1, 2):
+        with run_pool(tiny_run, tiny, {}, workers=workers) as pool:
+            runs.append([(e.question, e.spawn, e.row, e.actions) for e in run_jobs(pool, jobs, {})])
+    assert runs[0] == runs[1]
+    expected = [(q, j.spawns[0], r) for j in jobs for q in j.questions for r in j.rows
+                for _ in range(j.repeats)]  # fmt: skip
+    assert [x[:3] for x in runs[0]] == expected

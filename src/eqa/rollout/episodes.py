@@ -539,16 +539,24 @@ def run_pool(
     return WorkerPool(workers or default_workers(), factory, **worker)
 
 
+def job_cost(job: HouseJob) -> int:
+    """A job's size for dealing: its episodes times the longest spawn's distance in actions."""
+    ks = [int(str(sp).lstrip("T")) for sp in job.spawns]
+    return len(job.questions) * len(job.rows) * job.repeats * (max(ks, default=0) + WARMUP)
+
+
 def run_jobs(pool, jobs: list[HouseJob], weights: dict[str, dict]) -> list[Episode]:
     """Run ``jobs`` in a pool of :class:`RolloutWorker` s with the rows' current ``weights``.
 
-    Jobs are dealt round-robin, one bundle per worker (the weights cross once per worker);
-    the episodes come back in job order whatever the number of workers.
+    Jobs go out one at a time, the largest (:func:`job_cost`) first, each to the next free
+    worker, so that the workers finish together (dealt round-robin, one bundle per worker, one
+    worker waited for the other: PPO ran 5% slower, docs/BENCHMARKS.md). Every job carries the
+    weights (1.6 MB for LSTM+Q) and its own seed, so the episodes are the same whatever
+    the number of workers and come back in job order.
     """
-    n_b = min(pool.workers, len(jobs))
-    bundles = [{"weights": weights, "jobs": jobs[w::n_b]} for w in range(n_b)]
+    order = sorted(range(len(jobs)), key=lambda k: -job_cost(jobs[k]))
+    bundles = [{"weights": weights, "jobs": [jobs[k]]} for k in order]
     done: list[list[Episode]] = [[] for _ in jobs]
-    for w, res in enumerate(pool.imap(RolloutWorker.run_bundle, bundles)):
-        for k, (eps, _) in zip(range(w, len(jobs), n_b), res, strict=True):
-            done[k] = eps
+    for k, res in zip(order, pool.imap(RolloutWorker.run_bundle, bundles), strict=True):
+        done[k] = res[0][0]
     return [e for eps in done for e in eps]
