@@ -1,5 +1,7 @@
 """Navigators, their imitation targets, the navigation metrics and the RL loss."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -163,6 +165,18 @@ def test_rewards_pay_for_progress_and_a_correct_answer_after_stopping():
     assert episode_rewards(wrong, cfg)[-1] == pytest.approx(-0.005)
     g = discounted(np.array([0.0, 0.0, 1.0]), 0.5)
     assert g.tolist() == [0.25, 0.5, 1.0]
+
+
+def test_the_view_reward_pays_for_stopping_with_the_object_in_view_only():
+    cfg = RLConfig(preset="t", iterations=1, houses=1, questions=1, lr=1e-4, view_reward=0.5)
+    base = episode_rewards(_episode([3.0, 2.0, 1.0, 1.0], [1, 1, 2, 2]), cfg)
+    for visible, stopped, bonus in ((0.05, True, 0.5), (0.001, True, 0.0),
+                                    (float("nan"), True, 0.0), (0.05, False, 0.0)):  # fmt: skip
+        e = _episode([3.0, 2.0, 1.0, 1.0], [1, 1, 2, 2], stopped=stopped)
+        e.visible = visible
+        r = episode_rewards(e, cfg)
+        plain = base if stopped else episode_rewards(e, replace(cfg, view_reward=0.0))
+        assert r[:-1] == pytest.approx(plain[:-1]) and r[-1] == pytest.approx(plain[-1] + bonus)
 
 
 def test_rewards_stay_finite_where_a_distance_is_unknown():

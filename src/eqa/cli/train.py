@@ -280,6 +280,12 @@ def ppo(
     workers: int | None = typer.Option(
         None, "--workers", min=1, help="Rollout processes (one per core)."
     ),
+    view_reward: float | None = typer.Option(
+        None,
+        "--view-reward",
+        min=0.0,
+        help="Also reward stopping with the question's object in view (default 0: the paper's).",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
     ray: str | None = ray_option(),
 ) -> None:
@@ -288,7 +294,9 @@ def ppo(
     from eqa.train.ppo import PPOConfig, train_ppo
 
     _train(
-        lambda: make_config(PPOConfig, preset, "ppo", seed=seed, iterations=iterations),
+        lambda: make_config(
+            PPOConfig, preset, "ppo", seed=seed, iterations=iterations, view_reward=view_reward
+        ),
         lambda cfg: train_ppo(cfg, data, run, workers=workers, progress=progress_bar),
         as_json,
         lambda m: (

@@ -7,7 +7,8 @@ CleanRL's recurrent PPO, on the evaluation's batched lockstep runner:
    processes (live rendering, actions sampled), recording every frame's CNN features;
 2. one no-grad pass over the recorded sequences gives the old log-probabilities and the
    critic's values; rewards are the paper's (``eqa train rl``: answer reward on a right answer
-   after stop, distance shaping, a step cost); advantages by GAE(``gamma``, ``gae_lambda``);
+   after stop, distance shaping, a step cost; optionally ``view_reward`` for stopping with the
+   object in view); advantages by GAE(``gamma``, ``gae_lambda``);
 3. ``epochs`` passes of clipped-ratio policy loss + value loss - entropy bonus over
    ``minibatches`` minibatches of whole episodes (the LSTM re-reads each from its warm-up).
 
@@ -83,6 +84,8 @@ class PPOConfig:
     """Reward per metre of geodesic progress towards the target."""
     step_penalty: float = 0.005
     """Cost of every action."""
+    view_reward: float = 0.0
+    """Reward for stopping with the question's object in view of the answer frames."""
     spawns: tuple[int, ...] = (10, 30, 50)
     """T-k spawns, drawn uniformly per question (the longest the path has)."""
     seed: int = 0

@@ -7,7 +7,10 @@ rendering, sampling both planner and controller decisions. Rewards (REFERENCE.md
 - ``answer_reward`` at the end when the agent chose stop and the frozen VQA answers correctly
   (or, with ``answer_credit = "probability"``, times the probability it gives the right answer);
 - ``shaping`` x the decrease of geodesic distance to the target region at every action;
-- ``-step_penalty`` per action (against overshooting).
+- ``-step_penalty`` per action (against overshooting);
+- ``view_reward`` at the end when the agent chose stop and the question's object covers at least
+  ``VISIBLE_SHARE`` of one of the frames the answerer reads (the semantic render, free at
+  training time; 0 by default, the paper's reward).
 
 Returns are discounted (``gamma``); every decision at step t is weighted by G_t minus a moving
 average baseline. The curriculum starts at T-10 and adds the next farther spawn (20, 30, 40,
@@ -31,7 +34,7 @@ from eqa.models.checkpoint import load_answerer, load_encoder, load_navigator, s
 from eqa.models.cnn import Encoder
 from eqa.models.nav import Hierarchy, pacman_logprobs
 from eqa.progress import silent
-from eqa.rollout.episodes import Episode, HouseJob, run_jobs, run_pool
+from eqa.rollout.episodes import VISIBLE_SHARE, Episode, HouseJob, run_jobs, run_pool
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 
 LEVELS = (10, 20, 30, 40, 50)
@@ -63,6 +66,8 @@ class RLConfig:
     """Reward per metre of geodesic progress towards the target."""
     step_penalty: float = 0.005
     """Cost of every action."""
+    view_reward: float = 0.0
+    """Reward for stopping with the question's object in view of the answer frames."""
     baseline_momentum: float = 0.9
     """Moving-average baseline: b <- m b + (1 - m) mean return."""
     promote_reward: float = 0.45
@@ -94,6 +99,8 @@ def episode_rewards(e: Episode, cfg: RLConfig) -> np.ndarray:
             r[-1] += cfg.answer_reward * float(p[e.answer] / p.sum())
         elif int(np.argmax(e.scores)) == e.answer:
             r[-1] += cfg.answer_reward
+        if e.visible >= VISIBLE_SHARE:  # NaN (a question about a room) compares False
+            r[-1] += cfg.view_reward
     return r
 
 

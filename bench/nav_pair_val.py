@@ -1,0 +1,75 @@
+"""Two checkpoints of one learned navigator, paired on the val split: which one is better?
+
+    python bench/nav_pair_val.py --kind lstm-q-ppo A.pt B.pt [--houses 0:67] [--nav-vqa V.pt]
+
+Both navigators (and Forward-only) run every val question from T-10 / T-30 / T-50 in the same
+lockstep jobs as ``eqa eval nav`` (greedy, the shipped CNN and VQA), on both cores. Prints,
+per spawn, accuracy, d_T and %stop of each, and B minus A question by question with a 95%
+bootstrap interval: the comparison the table's ``paired`` makes against the baselines, here
+between two candidates, so that a change is judged on val before it is shipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from eqa.data.format import load_dataset  # noqa: E402
+from eqa.evaluate.nav import SPAWNS, episode_metrics  # noqa: E402
+from eqa.metrics import bootstrap_ci  # noqa: E402
+from eqa.models.checkpoint import SHIPPED  # noqa: E402
+from eqa.parallel import WorkerPool  # noqa: E402
+from eqa.rollout.episodes import HouseJob, RolloutWorker  # noqa: E402
+from modular_common import val_houses  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("a")
+    ap.add_argument("b")
+    ap.add_argument("--kind", required=True, help="the checkpoints' navigator, e.g. lstm-q-ppo")
+    ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument("--houses", default="0:1000", help="A:B, a slice of the sorted val houses")
+    ap.add_argument("--nav-vqa", default=None, help="answer with this vqa-nav.pt instead")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    ds = load_dataset(args.data)
+    houses = val_houses(ds, args.houses)
+    rows = {"A": args.a, "B": args.b}
+    worker = {
+        "data_dir": args.data, "cnn_ckpt": str(SHIPPED / "cnn.pt"),
+        "vqa_ckpt": str(SHIPPED / "vqa.pt"), "navigators": rows,
+        "kinds": {r: args.kind for r in rows}, "nav_vqa_ckpt": args.nav_vqa,
+    }  # fmt: skip
+    jobs = [
+        HouseJob(h, [q["id"] for q in ds["questions"][h]], list(SPAWNS), [*rows, "Forward-only"])
+        for h in houses if ds["questions"].get(h)
+    ]  # fmt: skip
+    per: dict[tuple[str, str], dict[str, dict]] = {}
+    with WorkerPool(args.workers, RolloutWorker, **worker) as pool:
+        for eps, _ in pool.imap(RolloutWorker.run_house, jobs):
+            for e in eps:
+                per.setdefault((e.row, e.spawn), {})[e.question] = episode_metrics(e)
+    print(f"{len(houses)} val houses; A = {args.a}, B = {args.b}")
+    for sp in SPAWNS:
+        a, b, f = per[("A", sp)], per[("B", sp)], per[("Forward-only", sp)]
+        line = [sp]
+        for name, m in (("A", a), ("B", b), ("Forward-only", f)):
+            acc = 100 * np.mean([x["accuracy"] for x in m.values()])
+            d_t = np.nanmean([x["d_T"] for x in m.values()])
+            stop = 100 * np.mean([x["stop"] for x in m.values()])
+            line.append(f"{name} {acc:.1f}% d_T {d_t:.2f} stop {stop:.0f}%")
+        for k in ("accuracy", "d_T"):
+            d = np.array([b[q][k] - a[q][k] for q in a if q in b], dtype=float)
+            d = d[np.isfinite(d)] * (100 if k == "accuracy" else 1)
+            lo, hi = bootstrap_ci(d)
+            line.append(f"B-A {k} {d.mean():+.2f} ({lo:+.2f} to {hi:+.2f})")
+        print(" | ".join(line), flush=True)
+
+
+if __name__ == "__main__":
+    main()
