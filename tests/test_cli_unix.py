@@ -11,6 +11,7 @@ from eqa.cli import common
 from eqa.evaluate.nav import ROWS
 from eqa.models.checkpoint import ANSWERERS
 from eqa.models.nav import MODELS
+from eqa.train.ppo import ANSWERERS as PPO_ANSWERERS
 
 EQA = str(Path(sys.executable).with_name("eqa"))
 
@@ -55,6 +56,6 @@ def test_shell_completion_offers_the_choices():
 
 def test_the_clis_names_are_the_modules_names():
     assert common.NAV_MODELS == MODELS and common.NAV_ROWS == ROWS
-    assert common.ANSWER_MODELS == ANSWERERS
+    assert common.ANSWER_MODELS == ANSWERERS and common.PPO_ANSWERERS == PPO_ANSWERERS
     assert set(common.train_presets()) == {"tiny", "cpu", "paper"}
     assert set(common.dataset_presets()) == {"tiny", "eqa-v1", "eqa-full", "eqa-10k"}

@@ -62,6 +62,15 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     r = runner.invoke(app, [*args, "--workers", "1", "--row", "ShortestPath+VQA"])
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["answerers"]["others"] == "vqa.pt"
+    # PPO paid by the answerer for navigators' frames, with the view reward, in a copy.
+    paid = tmp_path / "ppo-vqa-nav"
+    shutil.copytree(run, paid, ignore=shutil.ignore_patterns("ppo_last.pt", "nav_lstm-q-ppo.pt"))
+    r = runner.invoke(app, ["train", "ppo", "--data", str(tiny), "--run", str(paid),
+                            "--preset", "tiny", "--workers", "1", "--answerer", "vqa-nav",
+                            "--view-reward", "0.5", "--json"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    cfg = load_checkpoint(paid / "nav_lstm-q-ppo.pt")["config"]["ppo"]
+    assert cfg["answerer"] == "vqa-nav" and cfg["view_reward"] == 0.5
     r = runner.invoke(app, [*args, "--workers", "1", "--nav-answerer"])
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)
@@ -320,3 +329,13 @@ def test_rl_rollouts_come_back_in_job_order_whatever_the_workers(tiny, tiny_run)
     expected = [(q, j.spawns[0], r) for j in jobs for q in j.questions for r in j.rows
                 for _ in range(j.repeats)]  # fmt: skip
     assert [x[:3] for x in runs[0]] == expected
+
+
+def test_ppo_names_the_answerer_it_needs(tiny, tiny_run):
+    from eqa.train.common import make_config
+    from eqa.train.ppo import PPOConfig, train_ppo
+
+    with pytest.raises(ValueError, match="vqa or vqa-nav"):
+        train_ppo(make_config(PPOConfig, "tiny", "ppo", answerer="oracle"), tiny, tiny_run)
+    with pytest.raises(FileNotFoundError, match="vqa-nav.pt: missing; run `eqa train vqa-nav"):
+        train_ppo(make_config(PPOConfig, "tiny", "ppo", answerer="vqa-nav"), tiny, tiny_run)

@@ -11,6 +11,7 @@ import typer
 from eqa.cli.common import (
     ANSWER_MODELS,
     NAV_MODELS,
+    PPO_ANSWERERS,
     choice,
     console,
     emit_json,
@@ -286,6 +287,12 @@ def ppo(
         min=0.0,
         help="Also reward stopping with the question's object in view (default 0: the paper's).",
     ),
+    answerer: str = choice(
+        "vqa",
+        "--answerer",
+        PPO_ANSWERERS,
+        "Whose right answers pay: vqa or vqa-nav (RUN/vqa-nav.pt).",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout."),
     ray: str | None = ray_option(),
 ) -> None:
@@ -295,7 +302,13 @@ def ppo(
 
     _train(
         lambda: make_config(
-            PPOConfig, preset, "ppo", seed=seed, iterations=iterations, view_reward=view_reward
+            PPOConfig,
+            preset,
+            "ppo",
+            seed=seed,
+            iterations=iterations,
+            view_reward=view_reward,
+            answerer=answerer,
         ),
         lambda cfg: train_ppo(cfg, data, run, workers=workers, progress=progress_bar),
         as_json,

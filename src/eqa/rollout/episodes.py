@@ -521,11 +521,13 @@ def run_pool(
     kinds: dict[str, str] | None = None,
     workers: int | None = None,
     factory: type = RolloutWorker,
+    nav_vqa: bool = False,
 ) -> WorkerPool:
     """A pool of ``factory`` workers (a :class:`RolloutWorker` or a subclass) for a training run.
 
-    They read ``data_dir`` and answer with the run's ``cnn.pt`` and ``vqa.pt``; ``navigators``
-    maps rows to checkpoint files (of the model ``kinds[row]`` where given).
+    They read ``data_dir`` and answer with the run's ``cnn.pt`` and ``vqa.pt`` (with
+    ``nav_vqa``, its ``vqa-nav.pt``); ``navigators`` maps rows to checkpoint files (of the model
+    ``kinds[row]`` where given).
     """
     run_dir = Path(run_dir)
     worker: dict[str, Any] = {
@@ -536,6 +538,8 @@ def run_pool(
     }
     if kinds is not None:
         worker["kinds"] = kinds
+    if nav_vqa:
+        worker["nav_vqa_ckpt"] = str(run_dir / "vqa-nav.pt")
     return WorkerPool(workers or default_workers(), factory, **worker)
 
 

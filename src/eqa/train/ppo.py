@@ -40,6 +40,7 @@ from eqa.train.rl import episode_rewards
 
 ROW = "LSTM+Q-PPO"
 STARTS = ("lstm-q-dagger", "lstm-q")  # imitation weights PPO starts from, the first one present
+ANSWERERS = ("vqa", "vqa-nav")  # whose answers the answer reward trusts
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,9 @@ class PPOConfig:
     """Reward for stopping where the VQA model answers correctly."""
     answer_credit: str = "correct"
     """"correct" (the paper) or "probability" (the VQA's probability of the truth)."""
+    answerer: str = "vqa"
+    """Whose answers pay: "vqa" (the paper's VQA, vqa.pt) or "vqa-nav" (the answerer for
+    navigators' frames, vqa-nav.pt in the run folder, as ``eqa eval nav --nav-answerer``)."""
     shaping: float = 0.1
     """Reward per metre of geodesic progress towards the target."""
     step_penalty: float = 0.005
@@ -239,12 +243,19 @@ def train_ppo(
     data_dir, run_dir = Path(data_dir), Path(run_dir)
     dataset = load_dataset(data_dir)
     require_in_run(run_dir, ("cnn.pt", "eqa train cnn"), ("vqa.pt", "eqa train vqa"))
+    if cfg.answerer not in ANSWERERS:
+        raise ValueError(f"answerer {cfg.answerer!r}: choose {' or '.join(ANSWERERS)}")
+    if cfg.answerer == "vqa-nav":
+        require_in_run(run_dir, ("vqa-nav.pt", "eqa train vqa-nav"))
     start, kind = start_weights(run_dir)
     actor, il_ck = load_navigator(start, dataset, kind=kind)
     if not isinstance(actor, LSTMNav) or actor.question is None:
         raise ValueError(f"{start}: PPO trains an LSTM+Q navigator, this one is not")
     cnn = load_encoder(run_dir / "cnn.pt")[1]
-    load_answerer(run_dir / "vqa.pt", dataset, Encoder.feature_dim(cnn["config"]["size"]), "vqa")
+    dim = Encoder.feature_dim(cnn["config"]["size"])
+    load_answerer(run_dir / "vqa.pt", dataset, dim, "vqa")
+    if cfg.answerer == "vqa-nav":
+        load_answerer(run_dir / "vqa-nav.pt", dataset, dim, "vqa-nav")
     gen = seed_everything(cfg.seed)
     ac = ActorCritic(actor)
     opt = torch.optim.Adam(ac.parameters(), lr=cfg.lr, eps=1e-5)
@@ -257,7 +268,9 @@ def train_ppo(
         state = ck["state"]
     log = Logger(run_dir / "tb_ppo", cfg, ("reward/episode", "success/answered_correctly"))
     with (
-        run_pool(run_dir, data_dir, {ROW: start}, {ROW: kind}, workers) as pool,
+        run_pool(
+            run_dir, data_dir, {ROW: start}, {ROW: kind}, workers, nav_vqa=cfg.answerer == "vqa-nav"
+        ) as pool,
         (progress or silent)("PPO iterations", cfg.iterations - state["iteration"]) as adv,
     ):
         for it in range(state["iteration"], cfg.iterations):
