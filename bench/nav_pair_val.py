@@ -19,8 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eqa.data.format import load_dataset  # noqa: E402
-from eqa.evaluate.nav import SPAWNS, episode_metrics  # noqa: E402
-from eqa.metrics import bootstrap_ci  # noqa: E402
+from eqa.evaluate.nav import PAIRED_METRICS, SPAWNS, episode_metrics, paired_difference  # noqa: E402
 from eqa.models.checkpoint import SHIPPED  # noqa: E402
 from eqa.parallel import WorkerPool  # noqa: E402
 from eqa.rollout.episodes import HouseJob, RolloutWorker  # noqa: E402
@@ -63,11 +62,11 @@ def main() -> None:
             d_t = np.nanmean([x["d_T"] for x in m.values()])
             stop = 100 * np.mean([x["stop"] for x in m.values()])
             line.append(f"{name} {acc:.1f}% d_T {d_t:.2f} stop {stop:.0f}%")
-        for k in ("accuracy", "d_T"):
-            d = np.array([b[q][k] - a[q][k] for q in a if q in b], dtype=float)
-            d = d[np.isfinite(d)] * (100 if k == "accuracy" else 1)
-            lo, hi = bootstrap_ci(d)
-            line.append(f"B-A {k} {d.mean():+.2f} ({lo:+.2f} to {hi:+.2f})")
+        diff = paired_difference(b, a)
+        for k in PAIRED_METRICS:  # accuracy in points, d_T in metres
+            scale = 100 if k == "accuracy" else 1
+            lo, hi = (scale * x for x in diff["ci95"][k])
+            line.append(f"B-A {k} {scale * diff[k]:+.2f} ({lo:+.2f} to {hi:+.2f})")
         print(" | ".join(line), flush=True)
 
 

@@ -166,21 +166,29 @@ def _paired(per: dict[tuple[str, str], dict[str, dict]], rows: dict[str, Any]) -
     ``per``: (row, spawn) -> question -> that episode's :func:`episode_metrics`.
     """
     for (row, sp), mine in per.items():
-        paired = {}
-        for base in PAIRED_BASELINES:
-            theirs = per.get((base, sp))
-            if base == row or theirs is None:
-                continue
-            common = [q for q in mine if q in theirs]
-            out: dict[str, Any] = {"questions": len(common), "ci95": {}}
-            for k in PAIRED_METRICS:
-                d = np.array([mine[q][k] - theirs[q][k] for q in common], dtype=float)
-                d = d[np.isfinite(d)]
-                out[k] = float(d.mean()) if len(d) else float("nan")
-                out["ci95"][k] = bootstrap_ci(d)
-            paired[base] = out
+        paired = {
+            base: paired_difference(mine, per[(base, sp)])
+            for base in PAIRED_BASELINES
+            if base != row and (base, sp) in per
+        }
         if paired:
             rows[row][sp]["paired"] = paired
+
+
+def paired_difference(mine: dict[str, dict], theirs: dict[str, dict]) -> dict[str, Any]:
+    """``mine`` less ``theirs`` on their common questions, per metric of PAIRED_METRICS.
+
+    Both map question -> that episode's :func:`episode_metrics`. Returns the mean difference
+    of each metric, its 95% bootstrap interval under ``ci95`` and the ``questions`` compared.
+    """
+    common = [q for q in mine if q in theirs]
+    out: dict[str, Any] = {"questions": len(common), "ci95": {}}
+    for k in PAIRED_METRICS:
+        d = np.array([mine[q][k] - theirs[q][k] for q in common], dtype=float)
+        d = d[np.isfinite(d)]
+        out[k] = float(d.mean()) if len(d) else float("nan")
+        out["ci95"][k] = bootstrap_ci(d)
+    return out
 
 
 def human_replays(data_dir, questions: set[str]) -> list[Demonstration]:

@@ -245,7 +245,8 @@ def train_ppo(
     require_in_run(run_dir, ("cnn.pt", "eqa train cnn"), ("vqa.pt", "eqa train vqa"))
     if cfg.answerer not in ANSWERERS:
         raise ValueError(f"answerer {cfg.answerer!r}: choose {' or '.join(ANSWERERS)}")
-    if cfg.answerer == "vqa-nav":
+    nav_vqa = cfg.answerer == "vqa-nav"
+    if nav_vqa:
         require_in_run(run_dir, ("vqa-nav.pt", "eqa train vqa-nav"))
     start, kind = start_weights(run_dir)
     actor, il_ck = load_navigator(start, dataset, kind=kind)
@@ -254,7 +255,7 @@ def train_ppo(
     cnn = load_encoder(run_dir / "cnn.pt")[1]
     dim = Encoder.feature_dim(cnn["config"]["size"])
     load_answerer(run_dir / "vqa.pt", dataset, dim, "vqa")
-    if cfg.answerer == "vqa-nav":
+    if nav_vqa:
         load_answerer(run_dir / "vqa-nav.pt", dataset, dim, "vqa-nav")
     gen = seed_everything(cfg.seed)
     ac = ActorCritic(actor)
@@ -268,9 +269,7 @@ def train_ppo(
         state = ck["state"]
     log = Logger(run_dir / "tb_ppo", cfg, ("reward/episode", "success/answered_correctly"))
     with (
-        run_pool(
-            run_dir, data_dir, {ROW: start}, {ROW: kind}, workers, nav_vqa=cfg.answerer == "vqa-nav"
-        ) as pool,
+        run_pool(run_dir, data_dir, {ROW: start}, {ROW: kind}, workers, nav_vqa=nav_vqa) as pool,
         (progress or silent)("PPO iterations", cfg.iterations - state["iteration"]) as adv,
     ):
         for it in range(state["iteration"], cfg.iterations):
