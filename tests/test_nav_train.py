@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from eqa.cli.main import app
@@ -38,7 +39,16 @@ def test_train_navigators_and_rl_then_the_table(tiny, tiny_run, tmp_path):
     m = json.loads(r.stdout)
     assert m["rounds"] == 1 and m["aggregated_episodes"] > 0
     assert 0 <= m["history"][0]["label_agreement"] <= 1
-    assert load_checkpoint(run / "nav_lstm-q-dagger.pt")["kind"] == "nav:lstm-q-dagger"
+    dagger = load_checkpoint(run / "nav_lstm-q-dagger.pt")
+    assert dagger["kind"] == "nav:lstm-q-dagger"
+    # One worker aggregates the same episodes in the same order as two: the same weights.
+    one = tmp_path / "dagger-1-worker"
+    shutil.copytree(run, one, ignore=shutil.ignore_patterns("dagger_last.pt", "*-dagger.pt"))
+    r = runner.invoke(app, ["train", "dagger", "--data", str(tiny), "--run", str(one),
+                            "--preset", "tiny", "--workers", "1", "--json"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    solo = load_checkpoint(one / "nav_lstm-q-dagger.pt")["model"]
+    assert all(torch.equal(solo[k], v) for k, v in dagger["model"].items())
     r = runner.invoke(app, ["train", "ppo", "--data", str(tiny), "--run", str(run),
                             "--preset", "tiny", "--workers", "2", "--json"])  # fmt: skip
     assert r.exit_code == 0, r.output

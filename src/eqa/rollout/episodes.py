@@ -549,18 +549,26 @@ def job_cost(job: HouseJob) -> int:
     return len(job.questions) * len(job.rows) * job.repeats * (max(ks, default=0) + WARMUP)
 
 
-def run_jobs(pool, jobs: list[HouseJob], weights: dict[str, dict]) -> list[Episode]:
-    """Run ``jobs`` in a pool of :class:`RolloutWorker` s with the rows' current ``weights``.
+def deal(pool, method, jobs: list[HouseJob], weights: dict[str, dict]) -> list:
+    """``method(bundle)`` for each job alone, in a pool of workers; the results in job order.
 
     Jobs go out one at a time, the largest (:func:`job_cost`) first, each to the next free
     worker, so that the workers finish together (dealt round-robin, one bundle per worker, one
     worker waited for the other: PPO ran 5% slower, docs/BENCHMARKS.md). Every job carries the
-    weights (1.6 MB for LSTM+Q) and its own seed, so the episodes are the same whatever
-    the number of workers and come back in job order.
+    weights (1.6 MB for LSTM+Q) and its own seed, so the results are the same whatever the
+    number of workers (DAgger's aggregate followed it when a worker's jobs went as one bundle).
     """
     order = sorted(range(len(jobs)), key=lambda k: -job_cost(jobs[k]))
     bundles = [{"weights": weights, "jobs": [jobs[k]]} for k in order]
-    done: list[list[Episode]] = [[] for _ in jobs]
-    for k, res in zip(order, pool.imap(RolloutWorker.run_bundle, bundles), strict=True):
-        done[k] = res[0][0]
-    return [e for eps in done for e in eps]
+    done: list = [None] * len(jobs)
+    for k, res in zip(order, pool.imap(method, bundles), strict=True):
+        done[k] = res
+    return done
+
+
+def run_jobs(pool, jobs: list[HouseJob], weights: dict[str, dict]) -> list[Episode]:
+    """Run ``jobs`` in a pool of :class:`RolloutWorker` s with the rows' current ``weights``.
+
+    The episodes come in job order, the same whatever the number of workers (:func:`deal`).
+    """
+    return [e for res in deal(pool, RolloutWorker.run_bundle, jobs, weights) for e in res[0][0]]

@@ -34,7 +34,7 @@ from eqa.fileio import locked
 from eqa.models.checkpoint import load_navigator, save_checkpoint
 from eqa.models.nav import START
 from eqa.progress import silent
-from eqa.rollout.episodes import HouseJob, RolloutWorker, run_pool
+from eqa.rollout.episodes import HouseJob, RolloutWorker, deal, run_pool
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 from eqa.train.nav import PathData, nav_loss
 
@@ -196,10 +196,12 @@ def train_dagger(
         for rnd in range(round0, cfg.rounds):
             jobs = sample_jobs(dataset, cfg.questions, rng)
             weights = {ROW: {k: v.detach().clone() for k, v in model.state_dict().items()}}
-            n_b = min(pool.workers, len(jobs))
-            bundles = [{"weights": weights, "jobs": jobs[w::n_b]} for w in range(n_b)]
+            # One job per bundle, in job order: the aggregate, and so the minibatches, do not
+            # depend on the number of workers.
             new = [
-                as_tensors(e) for res in pool.imap(DaggerWorker.run_labelled, bundles) for e in res
+                as_tensors(e)
+                for res in deal(pool, DaggerWorker.run_labelled, jobs, weights)
+                for e in res
             ]
             steps_rolled += sum(len(e["labels"]) for e in new)
             fin = np.array([e["final_distance"] for e in new])
