@@ -1,4 +1,4 @@
-"""How a modular row's episodes end, from one spawn (what README's "What we tried" quotes).
+"""How a modular row's episodes end, from one spawn (what docs/NAVIGATION.md quotes).
 
 Usage (from the repository root, after `make demo` or `make test` made .venv):
 

@@ -1,4 +1,4 @@
-"""Tune the modular navigator on a slice of the val split (what README's "What we tried" quotes).
+"""Tune the modular navigator on a slice of the val split (what docs/NAVIGATION.md quotes).
 
 Usage (from the repository root, after `make demo` or `make test` made .venv):
 

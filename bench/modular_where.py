@@ -1,4 +1,4 @@
-"""Where a modular row's episodes go wrong, from one spawn (what README's "What we tried" quotes).
+"""Where a modular row's episodes go wrong, from one spawn (what docs/NAVIGATION.md quotes).
 
 Usage (from the repository root, after `make demo` or `make test` made .venv):
 

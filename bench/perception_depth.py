@@ -1,4 +1,4 @@
-"""A perception network's depth error by true distance, on val frames (README "What we tried").
+"""A perception network's depth error by true distance, on val frames (docs/NAVIGATION.md).
 
 Usage (from the repository root, after `make demo` or `make test` made .venv):
 

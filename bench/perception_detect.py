@@ -16,7 +16,7 @@ recall by questions (each category weighted by the questions of every split that
 number of question categories found in at least half the frames that show them, and, with
 ``--per-category``, each category's threshold and recall. ``--calibrate OUT.json [--beta B]``
 writes the per-category thresholds with the best F-beta on these frames (for
-``bench/modular_val.py --thresholds``; measured on val navigation, README item 5), and
+``bench/modular_val.py --thresholds``; measured on val navigation, docs/NAVIGATION.md item 5), and
 reports the detector with them (an optimistic number: fit on the frames it is measured on).
 """
 

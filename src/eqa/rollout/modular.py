@@ -77,14 +77,14 @@ ACTIONS_PER_RAD = N_HEADINGS / (2 * math.pi)
 # costs HEADING_PRIOR times the turns of that angle more: the benchmark spawns an agent facing
 # along the expert's path, as Forward-only exploits (val houses 3-12, Modular-True: d_T 0.45 /
 # 1.78 / 4.77 m without, 0.24 / 1.14 / 3.36 m with 1.0; an information-gain bonus did worse,
-# README "What we tried" item 5).
+# docs/NAVIGATION.md item 5).
 HEADING_PRIOR = 1.0
 # Where the object is likely to be: a frontier within LURE_RADIUS (m) of a mapped object of a
 # category that shares a room with the question's in a share p of the train houses' rooms
 # (:func:`room_affinity`) costs LURE * p actions less; a category counts in a frame from
 # LURE_PIXELS pixels on (0: no lure). Val, Modular-True, houses 3-7 / 8-12 / 13-17, T-30
 # accuracy 56.4 / 66.0 / 61.4 -> 60.0 / 64.2 / 68.4%, d_T 1.54 / 0.73 / 0.86 -> 1.26 / 0.56 /
-# 0.80 m; 20 did worse from T-50 (README "What we tried" item 5).
+# 0.80 m; 20 did worse from T-50 (docs/NAVIGATION.md item 5).
 LURE = 10.0
 LURE_RADIUS = 2.0
 LURE_PIXELS = 12
@@ -92,14 +92,14 @@ LURE_PIXELS = 12
 # gave the target a probability of at least FALLBACK_CONFIDENCE (a weak target), so that it
 # ends looking at its best guess instead of wherever exploring left it (0: never). Val houses
 # 0-26, Modular-CNN: accuracy 49.8 / 47.5 / 33.1 -> 52.1 / 47.9 / 32.5%, d_T 0.99 / 2.37 / 4.37
-# -> 0.70 / 2.07 / 4.31 m, %stop 60 / 55 / 26 -> 72 / 69 / 44 (README "What we tried" item 5).
+# -> 0.70 / 2.07 / 4.31 m, %stop 60 / 55 / 26 -> 72 / 69 / 44 (docs/NAVIGATION.md item 5).
 FALLBACK_AFTER = 60
 FALLBACK_CONFIDENCE = 0.2
 # Measured, off: a frontier costs FAR_WEIGHT actions less per forward step (0.25 m) it lies
 # from the spawn, once the episode has seen FAR_AFTER frames (from T-50, Modular-True never
 # enters the target's room in half its val episodes). Val, all 67 houses, Modular-CNN with 0.5
 # after 30 frames: accuracy 49.7 / 45.3 / 31.8 -> 49.1 / 44.9 / 33.6%, d_T at T-50 4.36 ->
-# 4.24 m, at T-10 0.72 -> 0.81 m: within noise (README "What we tried" item 5).
+# 4.24 m, at T-10 0.72 -> 0.81 m: within noise (docs/NAVIGATION.md item 5).
 FAR_WEIGHT = 0.0
 FAR_AFTER = 0
 # Measured, off: a long search. After LONG_AFTER frames with nothing found (-1: from the
@@ -108,14 +108,14 @@ FAR_AFTER = 0
 # nearest frontiers are the edges of its 60-degree view, a few turns away: from T-50 60 of
 # Modular-True's 88 actions are turns) and walks on (0: off). Val, after 35 frames, T-50
 # accuracy with the nav answerer: Modular-True +2.0 / +3.9 points on houses 0-26 / 27-66, T-10
-# and T-30 within a point or two; Modular-CNN 0.0 / -0.4 (README "What we tried" item 5).
+# and T-30 within a point or two; Modular-CNN 0.0 / -0.4 (docs/NAVIGATION.md item 5).
 LONG_AFTER = 0
 LONG_FRONTIER_MIN = 2.0
 LONG_TURN_WEIGHT = 2.0
 # Measured, off: the goal of a preposition question ("what is next to the X?") is the cells
 # within this of the X (m) instead of STOP_RADIUS, so that what stands beside or above it is in
 # view (0: STOP_RADIUS). Val houses 0-26, Modular-True, preposition accuracy 37.8 / 31.1 / 23.0%
-# at 0.5 m; 1.0 m 29.7 / 32.4 / 23.0%, 1.5 m 24.3 / 27.0 / 25.7% (README "What we tried" item 5).
+# at 0.5 m; 1.0 m 29.7 / 32.4 / 23.0%, 1.5 m 24.3 / 27.0 / 25.7% (docs/NAVIGATION.md item 5).
 PREP_STOP_RADIUS = 0.0
 # A preposition question's answer is another object beside, on or above the X ("what is next
 # to the X?"): facing the X's centre leaves it out of the frame. With RELATE_FACE, such an
@@ -130,27 +130,27 @@ RELATE_RADIUS = 1.0
 # when short, smears an object's far views toward the agent in cells of few pixels each (val
 # houses 0-13, T-30: 30% of Modular-CNN's episodes stop on a true detection short of the
 # region). Val, all 67 houses, Modular-CNN, 0.7: accuracy +2.0 / +0.7 / +1.7 points, d_T -0.06
-# / -0.11 / -0.07 m, but %stop -5 / -6 / -5 (README "What we tried" item 5).
+# / -0.11 / -0.07 m, but %stop -5 / -6 / -5 (docs/NAVIGATION.md item 5).
 CORE_SHARE = 1.0
 # Measured, off: at the goal, before it stops, the agent walks on toward the target while its
 # last frame shows at least TARGET_PIXELS of it farther than APPROACH_DEPTH (m, the median
 # horizontal distance of those pixels), for at most APPROACH_STEPS actions (0: off). Val houses
 # 0-26, Modular-CNN, 0.8: d_T 0.70 / 2.07 / 4.31 -> 0.65 / 1.92 / 4.23 m, accuracy within
-# noise (the stops it brings nearer answer no better; README "What we tried" item 5).
+# noise (the stops it brings nearer answer no better; docs/NAVIGATION.md item 5).
 APPROACH_DEPTH = 0.0
 APPROACH_STEPS = 10
 # Measured, off: the floor is flat and the camera's height known, so where a column's floor
 # ends under what stands on it gives that thing's distance, whatever the predicted depth says.
 # With FLOOR_CONTACT, each column's obstacle (and a target pixel's depth, where the target is
 # what stands there) is put no farther than that contact. Val houses 0-26, Modular-CNN: d_T
-# 0.66 / 2.09 / 4.51 m, accuracy within noise: no gain (README "What we tried" item 5).
+# 0.66 / 2.09 / 4.51 m, accuracy within noise: no gain (docs/NAVIGATION.md item 5).
 FLOOR_CONTACT = False
 # Measured, off: a predicted depth blurs across a depth edge (a door's jamb, a table's side), so
 # pixels float in the gap between the near and the far surface and a column's ray ends on them.
 # With EDGE_JUMP, a pixel whose 3x3 neighbourhood spans more than EDGE_JUMP times its nearest
 # depth is no obstacle (a column left with none maps free space to MAX_RANGE). Val houses 0-26,
 # Modular-CNN, 0.15: d_T 0.70 / 2.07 / 4.31 -> 0.65 / 1.99 / 4.38 m, accuracy within noise; 0.3
-# no better (README "What we tried" item 5).
+# no better (docs/NAVIGATION.md item 5).
 EDGE_JUMP = 0.0
 
 
@@ -243,8 +243,8 @@ class CnnPerception:
         return depth, mask.numpy(), floor.numpy(), labels, weak.numpy()
 
 
-# Per-category target thresholds (:func:`calibrate_thresholds`, measured and not kept: README
-# "What we tried" item 5): the candidates, the frames a category must be shown in to get its
+# Per-category target thresholds (:func:`calibrate_thresholds`, measured and not kept:
+# docs/NAVIGATION.md item 5): the candidates, the frames a category must be shown in to get its
 # own, and the share of a frame that counts as showing a category.
 THRESHOLD_GRID = (0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
 CALIBRATION_FRAMES = 3
