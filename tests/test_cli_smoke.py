@@ -81,10 +81,11 @@ def test_bench_houses_reports_json():
 
 def test_bench_rl_reports_steps_per_second(tiny):
     r = runner.invoke(app, ["bench", "rl", "--data", str(tiny), "--iterations", "1",
-                            "--workers", "1", "--json"])  # fmt: skip
+                            "--workers", "1", "--preset", "tiny", "--json"])  # fmt: skip
     assert r.exit_code == 0, r.output
     s = json.loads(r.stdout)
-    assert s["iterations"] == 1 and s["steps"] > 0 and s["steps_per_second"] > 0
+    assert s["preset"] == "tiny" and s["iterations"] == 1
+    assert s["steps"] > 0 and s["steps_per_second"] > 0
     assert 0 < s["rollout_share"] <= 1 and s["one_core"]["cnn_ms_per_frame"] > 0
 
 

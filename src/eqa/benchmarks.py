@@ -237,10 +237,14 @@ def _run_json(script: str, arg: str, env: dict[str, str | None] | None = None) -
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def bench_rl(data, iterations: int = 3, workers: int | None = None) -> dict[str, Any]:
+def bench_rl(
+    data, iterations: int = 3, workers: int | None = None, preset: str = "cpu"
+) -> dict[str, Any]:
     """PPO's environment steps per second (rollouts and updates), and where the time goes.
 
-    Runs ``eqa train ppo`` (cpu preset, ``iterations`` iterations) in a temporary run folder
+    Runs ``eqa train ppo`` (``preset``'s iteration size, ``iterations`` iterations; the figures
+    in docs/BENCHMARKS.md are the cpu preset's; tiny runs far fewer episodes an iteration, for
+    a quick check, and its speed is not comparable) in a temporary run folder
     from the shipped CNN, VQA and LSTM+Q-DAgger on the train questions of ``data``, then times
     the parts of one rollout step alone: rendering a 160 px RGB frame and encoding it with the
     CNN (one core each), the share of steps that need a new frame, the LSTM step.
@@ -260,7 +264,7 @@ def bench_rl(data, iterations: int = 3, workers: int | None = None) -> dict[str,
         run = Path(tmp)
         for f in ("cnn.pt", "vqa.pt", "nav_lstm-q-dagger.pt"):
             shutil.copy(SHIPPED / f, run / f)
-        cfg = make_config(PPOConfig, "cpu", "ppo", iterations=iterations)
+        cfg = make_config(PPOConfig, preset, "ppo", iterations=iterations)
         m = train_ppo(cfg, data, run, workers=workers)
         log = (run / "tb_ppo" / "log.txt").read_text().splitlines()
     speeds = [float(x.split("\t")[2]) for x in log if "\tspeed/steps_per_second\t" in x]
@@ -288,6 +292,7 @@ def bench_rl(data, iterations: int = 3, workers: int | None = None) -> dict[str,
             r.render(*p, depth=False, semantic=False)
         render_ms = (time.perf_counter() - t) / len(poses) * 1000
     return {
+        "preset": preset,
         "iterations": m["iterations"],
         "steps": m["rollout_steps"],
         "steps_per_second": m["steps_per_second"],

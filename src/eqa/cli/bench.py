@@ -6,7 +6,7 @@ import os
 
 import typer
 
-from eqa.cli.common import console, emit_json, ray_option
+from eqa.cli.common import choice, console, emit_json, ray_option, train_presets
 
 app = typer.Typer(help="Benchmarks (results go to docs/BENCHMARKS.md).", no_args_is_help=True)
 
@@ -73,12 +73,15 @@ def rl(
     data: str = typer.Option(..., "--data", help="Dataset folder (its train split is used)."),
     iterations: int = typer.Option(3, "--iterations", min=1, help="PPO iterations to time."),
     workers: int | None = typer.Option(None, "--workers", min=1, help="Rollout processes."),
+    preset: str = choice(
+        "cpu", "--preset", train_presets, "PPO's iteration size: cpu (the one quoted), tiny, paper."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
 ) -> None:
     """PPO's environment steps per second (rollouts + updates) and the cost of one step's parts."""
     from eqa.benchmarks import bench_rl
 
-    r = bench_rl(data, iterations, workers)
+    r = bench_rl(data, iterations, workers, preset)
     if as_json:
         emit_json(r)
     else:
