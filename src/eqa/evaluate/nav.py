@@ -58,6 +58,7 @@ from eqa.parallel import default_workers, imap
 from eqa.progress import silent
 from eqa.rollout.agents import QUESTION_ONLY
 from eqa.rollout.episodes import VISIBLE_SHARE, Episode, HouseJob, RolloutWorker
+from eqa.rollout.look import LOOK_SUFFIX
 from eqa.rollout.modular import MODULAR_ROWS, PERCEPTION_CKPT
 
 SPAWNS = ("T10", "T30", "T50")
@@ -70,6 +71,9 @@ LEARNED = {
     "PACMAN-RL+Q": "nav_pacman-rl.pt",
     "LSTM+Q-DAgger": "nav_lstm-q-dagger.pt",
     "LSTM+Q-PPO": "nav_lstm-q-ppo.pt",
+    # LSTM+Q-PPO that, once it stops, turns to face what its perception network takes for the
+    # question's object (and walks up to it): eqa.rollout.look, docs/NAVIGATION.md item 6.
+    "LSTM+Q-PPO+Look": "nav_lstm-q-ppo.pt",
 }
 BASELINES = ("Forward-only", "Random", QUESTION_ONLY, "ShortestPath+VQA")
 ROWS = (*LEARNED, *MODULAR_ROWS, *BASELINES, "HumanNav")
@@ -237,9 +241,18 @@ def answerer_dim(ckpt_dir) -> int:
 
 
 def resolve_checkpoints(ckpt_dir) -> dict[str, Path]:
-    """The run folder's navigator checkpoints that exist, by row name."""
+    """The run folder's navigator checkpoints that exist, by row name.
+
+    A look row (:data:`~eqa.rollout.look.LOOK_SUFFIX`) also needs the folder's perception
+    network.
+    """
     ckpt_dir = Path(ckpt_dir)
-    return {row: ckpt_dir / f for row, f in LEARNED.items() if (ckpt_dir / f).exists()}
+    perception = (ckpt_dir / PERCEPTION_CKPT).exists()
+    return {
+        row: ckpt_dir / f
+        for row, f in LEARNED.items()
+        if (ckpt_dir / f).exists() and (perception or not row.endswith(LOOK_SUFFIX))
+    }
 
 
 def eval_nav(
@@ -274,6 +287,11 @@ def eval_nav(
     if unknown:
         raise ValueError(f"unknown rows {unknown}; choose from {', '.join(ROWS)}")
     missing = [r for r in wanted if r in LEARNED and r not in navs]
+    if any(r.endswith(LOOK_SUFFIX) for r in missing) and not perception.exists():
+        raise FileNotFoundError(
+            f"{perception}: missing (the look rows' perception network); train it with "
+            f"`eqa train perception --run {ckpt_dir}`, or leave those rows out"
+        )
     if missing:
         raise FileNotFoundError(
             f"{ckpt_dir}: no checkpoint for {', '.join(missing)} "

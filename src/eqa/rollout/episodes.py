@@ -42,6 +42,7 @@ from eqa.parallel import WorkerPool, default_workers
 from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
 from eqa.rollout.agents import QUESTION_ONLY, Agent, RandomAgent, ReplayAgent, row_agent
+from eqa.rollout.look import LOOK_SUFFIX, LookAgent
 from eqa.rollout.modular import (
     MODULAR_ROWS,
     PERCEPTION_CKPT,
@@ -333,6 +334,8 @@ class RolloutWorker:
                 if row in MODULAR_ROWS
                 else row_agent(row, self.models, job.seed, job.sample)
             )
+            if row.endswith(LOOK_SUFFIX):
+                ag = LookAgent(ag, self.perception("Modular-CNN"), job.max_actions)
             tokens = torch.from_numpy(question_tokens([e.q["question"] for e in members], qv))
             first = [e.first_prev for e in members]
             if isinstance(ag, RandomAgent):
@@ -350,12 +353,28 @@ class RolloutWorker:
                 programs = [e.q["program"] for e in members]
                 relations = [question_relation(p) is not None for p in programs]
                 ag.start(tokens, first, categories=category_ids(programs), relations=relations)
+            elif isinstance(ag, LookAgent):
+                ag.start(tokens, first, categories=category_ids([e.q["program"] for e in members]))
+                ag.viewer = self._viewer(members)
             else:
                 ag.start(tokens, first)
             for slot, e in enumerate(members):
                 e.slot = slot
             agents[row] = ag
         return agents
+
+    def _viewer(self, members: list[_Running]):
+        """Episode slots -> the RGB frames they see now (a :class:`LookAgent`'s viewer)."""
+
+        def frames(slots) -> list:
+            poses = [members[s].poses[-1] for s in slots]
+            return [
+                self.renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False,
+                                     semantic=False)
+                for x, y, h in poses
+            ]  # fmt: skip
+
+        return frames
 
     @staticmethod
     def _warm_up(agents: dict[str, Agent], by_row: dict, feats: FeatureCache, record: bool):
@@ -397,7 +416,7 @@ class RolloutWorker:
                         e.frames.append(f[k])
                     e.actions.append(a)
                     e.pose, bumped = step_pose(e.pose, a, collider)
-                    if bumped and isinstance(ag, ModularAgent):
+                    if bumped and isinstance(ag, (ModularAgent, LookAgent)):
                         ag.bumped(e.slot)
                     e.poses.append([e.pose.x, e.pose.y, e.pose.heading])
                     if a == STOP:

@@ -1,0 +1,76 @@
+"""A navigator with and without looking before it answers (``+Look``), paired on the val split.
+
+    python bench/look_val.py [--row LSTM+Q-PPO] [--houses 0:67] [--nav-vqa V.pt]
+
+The row's shipped navigator, the same navigator wrapped in :class:`eqa.rollout.look.LookAgent`
+and Forward-only run every val question from T-10 / T-30 / T-50 in the same lockstep jobs as
+``eqa eval nav`` (greedy, the shipped CNN and VQA, or ``--nav-vqa``), on both cores. Prints, per
+spawn, accuracy, d_T, %stop, %vis and actions of each, and +Look minus the row question by
+question with a 95% bootstrap interval.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from eqa.data.format import load_dataset  # noqa: E402
+from eqa.evaluate.nav import LEARNED, SPAWNS, episode_metrics, paired_difference  # noqa: E402
+from eqa.models.checkpoint import SHIPPED  # noqa: E402
+from eqa.parallel import WorkerPool  # noqa: E402
+from eqa.rollout.episodes import HouseJob, RolloutWorker  # noqa: E402
+from eqa.rollout.look import LOOK_SUFFIX  # noqa: E402
+from modular_common import val_houses  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--row", default="LSTM+Q-PPO", choices=list(LEARNED))
+    ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of the networks")
+    ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument("--houses", default="0:1000", help="A:B, a slice of the sorted val houses")
+    ap.add_argument("--nav-vqa", default=None, help="answer with this vqa-nav.pt instead")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    ds = load_dataset(args.data)
+    houses = val_houses(ds, args.houses)
+    ck = Path(args.ckpt)
+    look = args.row + LOOK_SUFFIX
+    rows = {args.row: str(ck / LEARNED[args.row]), look: str(ck / LEARNED[args.row])}
+    worker = {
+        "data_dir": args.data, "cnn_ckpt": str(ck / "cnn.pt"), "vqa_ckpt": str(ck / "vqa.pt"),
+        "navigators": rows, "nav_vqa_ckpt": args.nav_vqa,
+    }  # fmt: skip
+    jobs = [
+        HouseJob(h, [q["id"] for q in ds["questions"][h]], list(SPAWNS), [*rows, "Forward-only"])
+        for h in houses if ds["questions"].get(h)
+    ]  # fmt: skip
+    per: dict[tuple[str, str], dict[str, dict]] = {}
+    with WorkerPool(args.workers, RolloutWorker, **worker) as pool:
+        for eps, _ in pool.imap(RolloutWorker.run_house, jobs):
+            for e in eps:
+                per.setdefault((e.row, e.spawn), {})[e.question] = episode_metrics(e)
+    print(f"{len(houses)} val houses; {args.row} against {look}")
+    for sp in SPAWNS:
+        line = [sp]
+        for name in (args.row, look, "Forward-only"):
+            m = per[(name, sp)].values()
+            acc = 100 * np.mean([x["accuracy"] for x in m])
+            d_t = np.nanmean([x["d_T"] for x in m])
+            stop = 100 * np.mean([x["stop"] for x in m])
+            vis = 100 * np.nanmean([x["visible"] for x in m])
+            acts = np.mean([x["actions"] for x in m])
+            line.append(f"{name} {acc:.1f}% d_T {d_t:.2f} stop {stop:.0f}% vis {vis:.0f}% "
+                        f"actions {acts:.0f}")  # fmt: skip
+        diff = paired_difference(per[(look, sp)], per[(args.row, sp)])
+        lo, hi = (100 * x for x in diff["ci95"]["accuracy"])
+        line.append(f"Look-row accuracy {100 * diff['accuracy']:+.1f} ({lo:+.1f} to {hi:+.1f})")
+        print(" | ".join(line), flush=True)
+
+
+if __name__ == "__main__":
+    main()

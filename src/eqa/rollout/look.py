@@ -1,0 +1,178 @@
+"""Look before answering: when a navigator stops, turn to face the question's object.
+
+A learned navigator stops near the question's object but often not facing it: the answerer reads
+the last 5 frames, and in a fifth of LSTM+Q-PPO's T-10 test episodes the object covers under 1%
+of every one of them; from T-30 it often stops in the next room, the object in sight through a
+door. :class:`LookAgent` wraps any navigator. Until the navigator chooses stop it acts exactly
+as the navigator does; from then on it sees through the modular navigator's perception network
+(:class:`~eqa.rollout.modular.CnnPerception` on the agent's own RGB frame; nothing from the
+simulator) and
+
+- where that network marks at least :data:`LOOK_PIXELS` of the question's category, turns toward
+  their mean bearing; once they are straight ahead, walks toward them while they lie farther than
+  :data:`APPROACH_DEPTH` (at most :data:`APPROACH_STEPS` steps, until it bumps
+  :data:`APPROACH_BUMPS` times), then turns one step each way and back (:data:`DWELL`, so that
+  all 5 answer frames show the object) and stops;
+- where it marks none, sweeps left for one full turn, and then goes back to the heading where
+  the weak target (probability at least 0.2) was largest, if any, and dwells there;
+- stops one action before the episode's limit in any case, so that it still stops by itself.
+
+Questions about a room (no object category) stop where the navigator stopped. Rows are the
+navigator's row name with :data:`LOOK_SUFFIX` ("LSTM+Q-PPO+Look"); docs/NAVIGATION.md item 6
+has what it changed on val.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from eqa.params import AGENT
+from eqa.rollout.agents import Agent
+from eqa.rollout.modular import TARGET_PIXELS, _rays
+from eqa.sim.agent import FORWARD, N_HEADINGS, STOP, TURN_LEFT, TURN_RIGHT
+
+LOOK_SUFFIX = "+Look"
+LOOK_PIXELS = TARGET_PIXELS  # target pixels (perception's resolution) that make a sighting
+LOOK_ACTIONS = 2 * N_HEADINGS  # at most: a full sweep, and back to the likeliest heading
+CENTRE = math.radians(AGENT.turn_deg / 2)  # "straight ahead": within half a turn
+# Once centred, turn one step each way and back, so that all 5 answer frames show the object.
+DWELL = (TURN_LEFT, TURN_RIGHT, TURN_RIGHT, TURN_LEFT)
+# Centred on an object farther than APPROACH_DEPTH (m, the median planar distance of its
+# pixels), walk toward it, for at most APPROACH_STEPS steps and until it bumps twice (0: never).
+APPROACH_DEPTH = 2.0
+APPROACH_STEPS = 12
+APPROACH_BUMPS = 2
+# Measured, off: after a sweep that found nothing sure, turn back to the heading where the weak
+# target (the perception's probability at least 0.2) covered the most pixels, and dwell there.
+WEAK_RETURN = False
+
+
+def sighting(mask: np.ndarray, depth: np.ndarray) -> tuple[float, float] | None:
+    """Bearing and median planar distance (m) of a mask's pixels, if it has enough.
+
+    The bearing is in radians from straight ahead, left positive.
+    """
+    if mask.sum() < LOOK_PIXELS:
+        return None
+    right, _ = _rays(*mask.shape)
+    r = right[mask]
+    return -float(np.mean(np.arctan(r))), float(np.median(depth[mask] * np.sqrt(1.0 + r**2)))
+
+
+class LookAgent(Agent):
+    """``inner`` navigates; after it stops, turn to face what ``perception`` takes for the object.
+
+    The runner sets :attr:`viewer`: a function from episode slots to their current frames.
+    """
+
+    def __init__(self, inner: Agent, perception, max_actions: int = AGENT.max_actions):
+        """Wrap ``inner``; ``perception`` as the modular navigator's; the episodes' action limit."""
+        super().__init__()
+        self.inner = inner
+        self.perception = perception
+        self.max_actions = max_actions
+        self.needs_features = inner.needs_features
+        self.viewer: Callable[[np.ndarray], list] | None = None
+
+    def start(self, tokens, first_prev=None, categories=None):
+        """Begin the episodes; ``categories``: per episode, the question's object (-1: none)."""
+        super().start(tokens, first_prev)
+        self.inner.start(tokens, first_prev)
+        self.categories = np.asarray(categories if categories is not None else [-1] * self.n)
+        self.looking = np.zeros(self.n, dtype=bool)
+        self.looked = np.zeros(self.n, dtype=int)  # look turns taken (DWELL aside)
+        self.seen = np.zeros(self.n, dtype=bool)  # the object was marked in some look frame
+        self.taken = np.zeros(self.n, dtype=int)  # actions since the spawn
+        self.dwell = np.full(self.n, -1)  # index into DWELL once centred
+        self.rel = np.zeros(self.n, dtype=int)  # heading (turns, mod N_HEADINGS) from the stop
+        self.swept = np.zeros(self.n, dtype=int)  # sweep turns taken
+        self.approached = np.zeros(self.n, dtype=int)  # steps toward the object
+        self.bumps = np.zeros(self.n, dtype=int)  # collisions while approaching
+        self.weak = np.zeros((self.n, N_HEADINGS), dtype=int)  # weak pixels per heading
+
+    def hierarchy(self, i: int):
+        """The inner navigator's decisions (PACMAN), where it records them."""
+        return self.inner.hierarchy(i)
+
+    def _act(self, idx, feats, forced):
+        if forced is not None:
+            return self.inner.step(idx, feats, forced)
+        out = np.full(len(idx), STOP, dtype=np.int64)
+        free = ~self.looking[idx]
+        if free.any():
+            sub = None if feats is None else feats[torch.from_numpy(free)]
+            out[free] = self.inner.step(idx[free], sub)
+        stops = free & (out == STOP) & (self.categories[idx] >= 0)
+        self.looking[idx[stops]] = True
+        look = self.looking[idx]
+        if look.any():
+            if self.viewer is None:
+                raise RuntimeError("LookAgent needs its viewer set by the runner")
+            sel = idx[look]
+            depth, mask, _, _, weak = self.perception(self.viewer(sel), list(self.categories[sel]))
+            if weak is None:
+                weak = mask
+            out[look] = [
+                self._look(i, sighting(m, d), int(w.sum()))
+                for i, m, d, w in zip(sel, mask, depth, weak, strict=True)
+            ]
+        self.taken[idx] += 1
+        return out
+
+    def bumped(self, i: int) -> None:
+        """Episode ``i``'s last forward move collided (counted while it looks)."""
+        self.bumps[i] += int(self.looking[i])
+
+    def _look(self, i: int, seen: tuple[float, float] | None, weak: int) -> int:
+        """The next look action of episode ``i``: its frame's :func:`sighting`, weak pixels."""
+        if self.max_actions - self.taken[i] <= 1:
+            return STOP
+        if self.dwell[i] >= 0:
+            k = self.dwell[i]
+            self.dwell[i] += 1
+            return DWELL[k] if k < len(DWELL) else STOP
+        if self.looked[i] >= LOOK_ACTIONS:
+            return STOP
+        if seen is not None:
+            bearing, dist = seen
+            self.seen[i] = True
+            if abs(bearing) <= CENTRE:
+                if (
+                    dist > APPROACH_DEPTH
+                    and self.approached[i] < APPROACH_STEPS
+                    and self.bumps[i] < APPROACH_BUMPS
+                ):
+                    self.approached[i] += 1
+                    return FORWARD
+                return self._hold(i)
+            action = TURN_LEFT if bearing > 0 else TURN_RIGHT
+        elif self.seen[i]:
+            return STOP  # lost it while centring
+        elif self.swept[i] < N_HEADINGS:
+            self.weak[i, self.rel[i]] = weak
+            self.swept[i] += 1
+            action = TURN_LEFT
+        elif not WEAK_RETURN:
+            return STOP  # a whole turn and nothing sure: back where it stopped
+        else:  # a whole turn and nothing sure: back to where the weak target was largest
+            best = int(np.argmax(self.weak[i]))
+            if self.weak[i, best] < LOOK_PIXELS:
+                return STOP
+            turns = (best - self.rel[i]) % N_HEADINGS  # left turns to get there
+            if turns == 0:
+                return self._hold(i)
+            action = TURN_LEFT if turns <= N_HEADINGS // 2 else TURN_RIGHT
+        self.rel[i] = (self.rel[i] + (1 if action == TURN_LEFT else -1)) % N_HEADINGS
+        self.looked[i] += 1
+        return action
+
+    def _hold(self, i: int) -> int:
+        """Facing the object: the first of the DWELL turns (stop where there are none)."""
+        if not DWELL:
+            return STOP
+        self.dwell[i] = 1
+        return DWELL[0]

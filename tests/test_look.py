@@ -1,0 +1,179 @@
+"""Looking before answering (``+Look`` rows): turn to the object, walk up to it, hold the view."""
+
+import math
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from eqa.params import AGENT
+from eqa.rollout import look
+from eqa.rollout.agents import Agent
+from eqa.rollout.look import DWELL, LookAgent, sighting
+from eqa.rollout.modular import _rays
+from eqa.sim.agent import FORWARD, N_HEADINGS, STOP, TURN_LEFT, TURN_RIGHT
+
+SIZE = 40  # the fake perception's frame (pixels)
+
+
+class Stops(Agent):
+    """A navigator that stops at once (or after ``walk`` forward steps)."""
+
+    needs_features = False
+
+    def __init__(self, walk: int = 0):
+        super().__init__()
+        self.walk = walk
+
+    def start(self, tokens, first_prev=None):
+        super().start(tokens, first_prev)
+        self.t = np.zeros(self.n, dtype=int)
+
+    def _act(self, idx, feats, forced):
+        out = [FORWARD if self.t[i] < self.walk else STOP for i in idx]
+        self.t[idx] += 1
+        return out
+
+
+class World:
+    """One episode's heading and distance to an object at heading ``obj`` (None: no object)."""
+
+    def __init__(self, obj: int | None, dist: float):
+        self.h, self.obj, self.dist, self.bumps_at = 0, obj, dist, 0.0
+
+    def apply(self, a: int) -> bool:
+        """Take action ``a``; True where a forward move bumped (closer than bumps_at)."""
+        if a == TURN_LEFT:
+            self.h += 1
+        elif a == TURN_RIGHT:
+            self.h -= 1
+        elif a == FORWARD:
+            if self.dist - AGENT.forward_step < self.bumps_at:
+                return True
+            self.dist -= AGENT.forward_step
+        return False
+
+
+def perceive(worlds):
+    """A perception of the worlds' frames: the object as a column band at its bearing."""
+
+    def call(frames, categories):
+        right, _ = _rays(SIZE, SIZE)
+        depth = np.full((len(frames), SIZE, SIZE), 5.0, dtype=np.float32)
+        mask = np.zeros((len(frames), SIZE, SIZE), dtype=bool)
+        for k, w in enumerate(frames):
+            if w.obj is None:
+                continue
+            bearing = (w.obj - w.h) * 2 * math.pi / N_HEADINGS
+            cols = np.abs(-np.arctan(right[0]) - bearing) < math.radians(3)
+            mask[k, 10:30, cols] = True
+            depth[k, 10:30, cols] = w.dist
+        return depth, mask, mask.copy(), None, None
+
+    return call
+
+
+def run(worlds, categories, max_actions=100, walk=0):
+    """Drive one LookAgent over ``worlds`` until every episode stops or runs out."""
+    ag = LookAgent(Stops(walk), perceive(worlds), max_actions)
+    ag.start(torch.zeros(len(worlds), 3, dtype=torch.long), categories=categories)
+    ag.viewer = lambda slots: [worlds[s] for s in slots]
+    actions = [[] for _ in worlds]
+    live = list(range(len(worlds)))
+    while live:
+        acts = ag.step(np.array(live), None)
+        for i, a in zip(list(live), acts, strict=True):
+            actions[i].append(int(a))
+            if worlds[i].apply(int(a)):
+                ag.bumped(i)
+            if a == STOP or len(actions[i]) >= max_actions:
+                live.remove(i)
+    return actions
+
+
+def test_the_sighting_is_the_mean_bearing_and_the_median_distance():
+    right, _ = _rays(SIZE, SIZE)
+    mask = np.zeros((SIZE, SIZE), dtype=bool)
+    mask[:, :3] = True  # the left edge of the view
+    depth = np.full((SIZE, SIZE), 2.0)
+    bearing, dist = sighting(mask, depth)
+    assert bearing == pytest.approx(math.radians(AGENT.vfov_deg) / 2, abs=0.06)
+    assert dist == pytest.approx(2.0 * math.sqrt(1 + right[0, 1] ** 2), rel=0.05)
+    assert sighting(mask & (np.arange(SIZE) == 0)[None, :] & (np.arange(SIZE) < 5)[:, None],
+                    depth) is None  # fmt: skip
+
+
+def test_it_turns_to_the_object_walks_up_to_it_and_holds_the_view():
+    # The object 3 turns to the right, 3.1 m away: turn right 3 times, walk until it is within
+    # APPROACH_DEPTH, hold the view, stop.
+    w = World(obj=-3, dist=3.1)
+    (acts,) = run([w], [7])
+    walked = int(math.ceil((3.1 - look.APPROACH_DEPTH) / AGENT.forward_step))
+    assert acts == [TURN_RIGHT] * 3 + [FORWARD] * walked + list(DWELL) + [STOP]
+    assert w.h == -3 and w.dist <= look.APPROACH_DEPTH
+
+
+def test_it_stops_walking_when_it_bumps_and_faces_an_object_on_its_left():
+    w = World(obj=2, dist=4.0)
+    w.bumps_at = 3.4  # two steps, then every move bumps
+    (acts,) = run([w], [7])
+    assert acts[:2] == [TURN_LEFT] * 2
+    assert acts[2:] == [FORWARD] * (2 + look.APPROACH_BUMPS) + list(DWELL) + [STOP]
+
+
+def test_nothing_in_sight_sweeps_one_full_turn_and_a_room_question_does_not_look():
+    worlds = [World(obj=None, dist=3.0), World(obj=5, dist=0.5)]
+    sweep, room = run(worlds, [7, -1])
+    assert sweep == [TURN_LEFT] * N_HEADINGS + [STOP] and worlds[0].h == N_HEADINGS
+    assert room == [STOP]  # no object category: the navigator's stop stands
+
+
+def test_looking_never_outlasts_the_action_limit_and_the_navigator_acts_unchanged():
+    worlds = [World(obj=None, dist=3.0)]
+    (acts,) = run(worlds, [7], max_actions=12, walk=5)
+    assert acts[:5] == [FORWARD] * 5  # the navigator's own actions, until it stops
+    assert len(acts) == 12 and acts[-1] == STOP and set(acts[5:-1]) == {TURN_LEFT}
+
+
+def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run, tmp_path):
+    from typer.testing import CliRunner
+
+    from eqa.cli.main import app
+    from eqa.data.format import load_dataset
+    from eqa.evaluate.nav import eval_nav
+    from eqa.rollout.episodes import HouseJob, RolloutWorker
+
+    # Without the perception network the look row is refused by name, with the fix.
+    with pytest.raises(FileNotFoundError, match="eqa train perception"):
+        eval_nav(tiny, tiny_run, "test", rows=["LSTM+Q-PPO+Look"], workers=1)
+    runner = CliRunner()
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    for cmd in (["train", "perception"], ["train", "nav", "--model", "lstm-q"]):
+        r = runner.invoke(app, [*cmd, "--data", str(tiny), "--run", str(run), "--preset", "tiny"])
+        assert r.exit_code == 0, r.output
+    ds = load_dataset(tiny)
+    nav = str(run / "nav_lstm-q.pt")
+    w = RolloutWorker(tiny, str(run / "cnn.pt"), str(run / "vqa.pt"),
+                      {"LSTM+Q": nav, "LSTM+Q+Look": nav})  # fmt: skip
+    try:
+        eps = []
+        for hid in sorted(ds["splits"]["test"]):
+            qs = [q["id"] for q in ds["questions"].get(hid, [])]
+            eps += w.run_house(HouseJob(hid, qs, ["T10", "T30"], ["LSTM+Q", "LSTM+Q+Look"]))[0]
+    finally:
+        w.close()
+    base = {(e.question, e.spawn): e for e in eps if e.row == "LSTM+Q"}
+    looked = 0
+    for e in (e for e in eps if e.row == "LSTM+Q+Look"):
+        b = base[(e.question, e.spawn)]
+        if not b.stopped:  # it never stopped: nothing to look at, the same episode
+            assert e.actions == b.actions
+            continue
+        # The navigator's actions up to its stop, then turns and steps, and a stop of its own.
+        n = len(b.actions) - 1
+        assert e.actions[:n] == b.actions[:n] and e.stopped
+        assert set(e.actions[n:-1]) <= {FORWARD, TURN_LEFT, TURN_RIGHT}
+        looked += len(e.actions) > len(b.actions)
+    assert looked > 0
