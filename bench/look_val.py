@@ -1,12 +1,13 @@
-"""A navigator with and without looking before it answers (``+Look``), paired on the val split.
+"""A navigator alone and with what it does after it stops (``+Look``, ``+Search``), on val.
 
-    python bench/look_val.py [--row LSTM+Q-PPO] [--houses 0:67] [--nav-vqa V.pt]
+    python bench/look_val.py [--row LSTM+Q-PPO] [--then +Look] [--houses 0:67] [--nav-vqa V.pt]
 
 The row's shipped navigator, the same navigator wrapped in :class:`eqa.rollout.look.LookAgent`
-and Forward-only run every val question from T-10 / T-30 / T-50 in the same lockstep jobs as
+(``--then +Look``; with ``+Search`` a fruitless sweep hands over to the modular navigator), and
+Forward-only run every val question from T-10 / T-30 / T-50 in the same lockstep jobs as
 ``eqa eval nav`` (greedy, the shipped CNN and VQA, or ``--nav-vqa``), on both cores. Prints, per
-spawn, accuracy, d_T, %stop, %vis and actions of each, and +Look minus the row question by
-question with a 95% bootstrap interval.
+spawn, accuracy, d_T, %stop, %vis and actions of each, and the wrapped row minus the row,
+question by question, with a 95% bootstrap interval.
 """
 
 from __future__ import annotations
@@ -23,13 +24,14 @@ from eqa.evaluate.nav import LEARNED, SPAWNS, episode_metrics, paired_difference
 from eqa.models.checkpoint import SHIPPED  # noqa: E402
 from eqa.parallel import WorkerPool  # noqa: E402
 from eqa.rollout.episodes import HouseJob, RolloutWorker  # noqa: E402
-from eqa.rollout.look import LOOK_SUFFIX  # noqa: E402
+from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX  # noqa: E402
 from modular_common import val_houses  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--row", default="LSTM+Q-PPO", choices=list(LEARNED))
+    ap.add_argument("--then", default=LOOK_SUFFIX, choices=[LOOK_SUFFIX, SEARCH_SUFFIX])
     ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of the networks")
     ap.add_argument("--data", default="data/eqa-v1")
     ap.add_argument("--houses", default="0:1000", help="A:B, a slice of the sorted val houses")
@@ -39,7 +41,7 @@ def main() -> None:
     ds = load_dataset(args.data)
     houses = val_houses(ds, args.houses)
     ck = Path(args.ckpt)
-    look = args.row + LOOK_SUFFIX
+    look = args.row + args.then
     rows = {args.row: str(ck / LEARNED[args.row]), look: str(ck / LEARNED[args.row])}
     worker = {
         "data_dir": args.data, "cnn_ckpt": str(ck / "cnn.pt"), "vqa_ckpt": str(ck / "vqa.pt"),
@@ -68,7 +70,9 @@ def main() -> None:
                         f"actions {acts:.0f}")  # fmt: skip
         diff = paired_difference(per[(look, sp)], per[(args.row, sp)])
         lo, hi = (100 * x for x in diff["ci95"]["accuracy"])
-        line.append(f"Look-row accuracy {100 * diff['accuracy']:+.1f} ({lo:+.1f} to {hi:+.1f})")
+        line.append(f"{args.then} accuracy {100 * diff['accuracy']:+.1f} ({lo:+.1f} to {hi:+.1f})")
+        lo, hi = diff["ci95"]["d_T"]
+        line.append(f"d_T {diff['d_T']:+.2f} ({lo:+.2f} to {hi:+.2f}) m")
         print(" | ".join(line), flush=True)
 
 

@@ -78,7 +78,7 @@ def run(worlds, categories, max_actions=100, walk=0):
     """Drive one LookAgent over ``worlds`` until every episode stops or runs out."""
     ag = LookAgent(Stops(walk), perceive(worlds), max_actions)
     ag.start(torch.zeros(len(worlds), 3, dtype=torch.long), categories=categories)
-    ag.viewer = lambda slots: [worlds[s] for s in slots]
+    ag.viewer = lambda slots: ([worlds[s] for s in slots], [None] * len(slots))
     actions = [[] for _ in worlds]
     live = list(range(len(worlds)))
     while live:

@@ -42,7 +42,7 @@ from eqa.parallel import WorkerPool, default_workers
 from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
 from eqa.rollout.agents import QUESTION_ONLY, Agent, RandomAgent, ReplayAgent, row_agent
-from eqa.rollout.look import LOOK_SUFFIX, LookAgent
+from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX, AfterStop, LookAgent
 from eqa.rollout.modular import (
     MODULAR_ROWS,
     PERCEPTION_CKPT,
@@ -336,6 +336,9 @@ class RolloutWorker:
             )
             if row.endswith(LOOK_SUFFIX):
                 ag = LookAgent(ag, self.perception("Modular-CNN"), job.max_actions)
+            elif row.endswith(SEARCH_SUFFIX):
+                then = ModularAgent(self.perception("Modular-CNN"), affinity=self.affinity())
+                ag = LookAgent(ag, self.perception("Modular-CNN"), job.max_actions, then)
             tokens = torch.from_numpy(question_tokens([e.q["question"] for e in members], qv))
             first = [e.first_prev for e in members]
             if isinstance(ag, RandomAgent):
@@ -349,13 +352,12 @@ class RolloutWorker:
                     for e in members
                 ]
                 ag.start(tokens, first, actions=plans)
-            elif isinstance(ag, ModularAgent):
+            elif isinstance(ag, (ModularAgent, AfterStop)):
                 programs = [e.q["program"] for e in members]
                 relations = [question_relation(p) is not None for p in programs]
                 ag.start(tokens, first, categories=category_ids(programs), relations=relations)
-            elif isinstance(ag, LookAgent):
-                ag.start(tokens, first, categories=category_ids([e.q["program"] for e in members]))
-                ag.viewer = self._viewer(members)
+                if isinstance(ag, AfterStop):
+                    ag.viewer = self._viewer(members)
             else:
                 ag.start(tokens, first)
             for slot, e in enumerate(members):
@@ -364,15 +366,15 @@ class RolloutWorker:
         return agents
 
     def _viewer(self, members: list[_Running]):
-        """Episode slots -> the RGB frames they see now (a :class:`LookAgent`'s viewer)."""
+        """Episode slots -> their frames now (RGB and depth) and poses: an AfterStop's viewer."""
 
-        def frames(slots) -> list:
+        def frames(slots) -> tuple[list, list]:
             poses = [members[s].poses[-1] for s in slots]
-            return [
-                self.renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False,
-                                     semantic=False)
+            views = [
+                self.renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, semantic=False)
                 for x, y, h in poses
-            ]  # fmt: skip
+            ]
+            return views, poses
 
         return frames
 
@@ -416,7 +418,7 @@ class RolloutWorker:
                         e.frames.append(f[k])
                     e.actions.append(a)
                     e.pose, bumped = step_pose(e.pose, a, collider)
-                    if bumped and isinstance(ag, (ModularAgent, LookAgent)):
+                    if bumped and isinstance(ag, (ModularAgent, AfterStop)):
                         ag.bumped(e.slot)
                     e.poses.append([e.pose.x, e.pose.y, e.pose.heading])
                     if a == STOP:

@@ -32,10 +32,12 @@ import torch
 
 from eqa.params import AGENT
 from eqa.rollout.agents import Agent
-from eqa.rollout.modular import TARGET_PIXELS, _rays
+from eqa.rollout.modular import TARGET_PIXELS, ModularAgent, _rays
 from eqa.sim.agent import FORWARD, N_HEADINGS, STOP, TURN_LEFT, TURN_RIGHT
 
-LOOK_SUFFIX = "+Look"
+LOOK_SUFFIX = "+Look"  # a row of LookAgent over the navigator of the row before it
+SEARCH_SUFFIX = "+Search"  # LookAgent that hands a fruitless sweep to the modular navigator
+SWEPT = -1  # LookAgent._look: a whole sweep marked nothing
 LOOK_PIXELS = TARGET_PIXELS  # target pixels (perception's resolution) that make a sighting
 LOOK_ACTIONS = 2 * N_HEADINGS  # at most: a full sweep, and back to the likeliest heading
 CENTRE = math.radians(AGENT.turn_deg / 2)  # "straight ahead": within half a turn
@@ -63,78 +65,160 @@ def sighting(mask: np.ndarray, depth: np.ndarray) -> tuple[float, float] | None:
     return -float(np.mean(np.arctan(r))), float(np.median(depth[mask] * np.sqrt(1.0 + r**2)))
 
 
-class LookAgent(Agent):
-    """``inner`` navigates; after it stops, turn to face what ``perception`` takes for the object.
+class AfterStop(Agent):
+    """``inner`` navigates; once it chooses stop, :meth:`_after` acts for the episode instead.
 
-    The runner sets :attr:`viewer`: a function from episode slots to their current frames.
+    Only object questions go on (a room question stops where ``inner`` stopped). Every episode
+    stops by itself one action before the limit. The runner sets :attr:`viewer`: a function
+    from episode slots to their current frames (RGB and depth) and poses ([x, y, heading]).
     """
 
-    def __init__(self, inner: Agent, perception, max_actions: int = AGENT.max_actions):
-        """Wrap ``inner``; ``perception`` as the modular navigator's; the episodes' action limit."""
+    def __init__(self, inner: Agent, max_actions: int = AGENT.max_actions):
+        """Wrap ``inner``; ``max_actions``: the episodes' action limit."""
         super().__init__()
         self.inner = inner
-        self.perception = perception
         self.max_actions = max_actions
         self.needs_features = inner.needs_features
-        self.viewer: Callable[[np.ndarray], list] | None = None
+        self.viewer: Callable[[np.ndarray], tuple[list, list]] | None = None
 
-    def start(self, tokens, first_prev=None, categories=None):
-        """Begin the episodes; ``categories``: per episode, the question's object (-1: none)."""
+    def start(self, tokens, first_prev=None, categories=None, relations=None):
+        """Begin the episodes; ``categories``: per episode, the question's object (-1: none).
+
+        ``relations``: per episode, whether the question asks what stands beside its object.
+        """
         super().start(tokens, first_prev)
         self.inner.start(tokens, first_prev)
         self.categories = np.asarray(categories if categories is not None else [-1] * self.n)
-        self.looking = np.zeros(self.n, dtype=bool)
+        self.relations = list(relations) if relations is not None else [False] * self.n
+        self.after = np.zeros(self.n, dtype=bool)  # inner has stopped: _after acts
+        self.taken = np.zeros(self.n, dtype=int)  # actions since the spawn
+        self.dwell = np.full(self.n, -1)  # index into DWELL once it holds the view
+
+    def hierarchy(self, i: int):
+        """The inner navigator's decisions (PACMAN), where it records them."""
+        return self.inner.hierarchy(i)
+
+    def bumped(self, i: int) -> None:
+        """Episode ``i``'s last forward move collided (passed on once ``inner`` has stopped)."""
+        if self.after[i]:
+            self._bumped(i)
+
+    def _bumped(self, i: int) -> None:
+        pass
+
+    def _act(self, idx, feats, forced):
+        if forced is not None:
+            return self.inner.step(idx, feats, forced)
+        out = np.full(len(idx), STOP, dtype=np.int64)
+        free = ~self.after[idx]
+        if free.any():
+            sub = None if feats is None else feats[torch.from_numpy(free)]
+            out[free] = self.inner.step(idx[free], sub)
+        stops = free & (out == STOP) & (self.categories[idx] >= 0)
+        self.after[idx[stops]] = True
+        going = self.after[idx] & (self.max_actions - self.taken[idx] > 1)
+        holding = going & (self.dwell[idx] >= 0)
+        for k in np.flatnonzero(holding):
+            out[k] = self._held(idx[k])
+        rest = going & ~holding
+        if rest.any():
+            if self.viewer is None:
+                raise RuntimeError(f"{type(self).__name__} needs its viewer set by the runner")
+            sel = idx[rest]
+            frames, poses = self.viewer(sel)
+            out[rest] = self._after(sel, frames, poses)
+        self.taken[idx] += 1
+        return out
+
+    def _after(self, idx: np.ndarray, frames: list, poses: list) -> list[int]:
+        raise NotImplementedError
+
+    def _hold(self, i: int) -> int:
+        """Facing the object: the first of the DWELL turns (stop where there are none)."""
+        if not DWELL:
+            return STOP
+        self.dwell[i] = 0
+        return self._held(i)
+
+    def _held(self, i: int) -> int:
+        k = self.dwell[i]
+        self.dwell[i] += 1
+        return DWELL[k] if k < len(DWELL) else STOP
+
+
+class LookAgent(AfterStop):
+    """After ``inner`` stops, face what ``perception`` takes for the object; walk up; hold.
+
+    The module's docstring has the rule.
+    """
+
+    def __init__(
+        self,
+        inner: Agent,
+        perception,
+        max_actions: int = AGENT.max_actions,
+        then: ModularAgent | None = None,
+    ):
+        """Wrap ``inner``; ``perception`` as the modular navigator's; the episodes' action limit.
+
+        ``then``: where a whole sweep marks nothing, this modular navigator (its map made of
+        the sweep's frames, its heading prior the heading where ``inner`` stopped) searches
+        with the actions left, goes to the object it finds and faces it (a search row).
+        """
+        super().__init__(inner, max_actions)
+        self.perception = perception
+        self.then = then
+
+    def start(self, tokens, first_prev=None, categories=None, relations=None):
+        """Begin the episodes (:meth:`AfterStop.start`)."""
+        super().start(tokens, first_prev, categories, relations)
+        if self.then is not None:
+            cats = [int(c) for c in self.categories]
+            self.then.start(tokens, first_prev, categories=cats, relations=self.relations)
+        self.searching = np.zeros(self.n, dtype=bool)  # handed over to ``then``
         self.looked = np.zeros(self.n, dtype=int)  # look turns taken (DWELL aside)
         self.seen = np.zeros(self.n, dtype=bool)  # the object was marked in some look frame
-        self.taken = np.zeros(self.n, dtype=int)  # actions since the spawn
-        self.dwell = np.full(self.n, -1)  # index into DWELL once centred
         self.rel = np.zeros(self.n, dtype=int)  # heading (turns, mod N_HEADINGS) from the stop
         self.swept = np.zeros(self.n, dtype=int)  # sweep turns taken
         self.approached = np.zeros(self.n, dtype=int)  # steps toward the object
         self.bumps = np.zeros(self.n, dtype=int)  # collisions while approaching
         self.weak = np.zeros((self.n, N_HEADINGS), dtype=int)  # weak pixels per heading
 
-    def hierarchy(self, i: int):
-        """The inner navigator's decisions (PACMAN), where it records them."""
-        return self.inner.hierarchy(i)
+    def _bumped(self, i: int) -> None:
+        self.bumps[i] += 1
+        if self.searching[i]:
+            self.then.bumped(i)
 
-    def _act(self, idx, feats, forced):
-        if forced is not None:
-            return self.inner.step(idx, feats, forced)
+    def _after(self, idx, frames, poses):
         out = np.full(len(idx), STOP, dtype=np.int64)
-        free = ~self.looking[idx]
-        if free.any():
-            sub = None if feats is None else feats[torch.from_numpy(free)]
-            out[free] = self.inner.step(idx[free], sub)
-        stops = free & (out == STOP) & (self.categories[idx] >= 0)
-        self.looking[idx[stops]] = True
-        look = self.looking[idx]
-        if look.any():
-            if self.viewer is None:
-                raise RuntimeError("LookAgent needs its viewer set by the runner")
-            sel = idx[look]
-            depth, mask, _, _, weak = self.perception(self.viewer(sel), list(self.categories[sel]))
+        looking = ~self.searching[idx]
+        if self.then is not None:
+            self.then.observe(idx, frames, poses)  # the map grows from the sweep on
+        if looking.any():
+            sel = idx[looking]
+            picked = [frames[k] for k in np.flatnonzero(looking)]
+            depth, mask, _, _, weak = self.perception(picked, list(self.categories[sel]))
             if weak is None:
                 weak = mask
-            out[look] = [
+            out[looking] = [
                 self._look(i, sighting(m, d), int(w.sum()))
                 for i, m, d, w in zip(sel, mask, depth, weak, strict=True)
             ]
-        self.taken[idx] += 1
-        return out
-
-    def bumped(self, i: int) -> None:
-        """Episode ``i``'s last forward move collided (counted while it looks)."""
-        self.bumps[i] += int(self.looking[i])
+        swept = looking & (out == SWEPT)
+        out[swept] = STOP
+        if self.then is not None:
+            self.searching[idx[swept]] = True
+            search = self.searching[idx]
+            if search.any():
+                acts = self.then.step(idx[search], None)
+                out[search] = [
+                    self._hold(i) if a == STOP else int(a)
+                    for i, a in zip(idx[search], acts, strict=True)
+                ]
+        return list(out)
 
     def _look(self, i: int, seen: tuple[float, float] | None, weak: int) -> int:
         """The next look action of episode ``i``: its frame's :func:`sighting`, weak pixels."""
-        if self.max_actions - self.taken[i] <= 1:
-            return STOP
-        if self.dwell[i] >= 0:
-            k = self.dwell[i]
-            self.dwell[i] += 1
-            return DWELL[k] if k < len(DWELL) else STOP
         if self.looked[i] >= LOOK_ACTIONS:
             return STOP
         if seen is not None:
@@ -157,7 +241,7 @@ class LookAgent(Agent):
             self.swept[i] += 1
             action = TURN_LEFT
         elif not WEAK_RETURN:
-            return STOP  # a whole turn and nothing sure: back where it stopped
+            return SWEPT  # a whole turn and nothing sure: back where it stopped
         else:  # a whole turn and nothing sure: back to where the weak target was largest
             best = int(np.argmax(self.weak[i]))
             if self.weak[i, best] < LOOK_PIXELS:
@@ -169,10 +253,3 @@ class LookAgent(Agent):
         self.rel[i] = (self.rel[i] + (1 if action == TURN_LEFT else -1)) % N_HEADINGS
         self.looked[i] += 1
         return action
-
-    def _hold(self, i: int) -> int:
-        """Facing the object: the first of the DWELL turns (stop where there are none)."""
-        if not DWELL:
-            return STOP
-        self.dwell[i] = 1
-        return DWELL[0]
