@@ -136,6 +136,40 @@ def test_looking_never_outlasts_the_action_limit_and_the_navigator_acts_unchange
     assert len(acts) == 12 and acts[-1] == STOP and set(acts[5:-1]) == {TURN_LEFT}
 
 
+class Searcher:
+    """Stands in for the modular navigator: records what it is shown, walks twice, stops."""
+
+    def start(self, tokens, first_prev=None, categories=None, relations=None):
+        self.observed, self.bumps, self.acted = [], [], 0
+
+    def observe(self, idx, frames, poses):
+        self.observed += [int(i) for i in idx]
+
+    def bumped(self, i):
+        self.bumps.append(i)
+
+    def step(self, idx, feats):
+        self.acted += 1
+        return np.array([FORWARD if self.acted <= 2 else STOP for _ in idx])
+
+
+def test_a_search_row_hands_a_fruitless_sweep_to_the_modular_navigator_and_holds_its_view():
+    worlds = [World(obj=None, dist=3.0)]
+    then = Searcher()
+    ag = LookAgent(Stops(), perceive(worlds), 100, then=then)
+    ag.start(torch.zeros(1, 3, dtype=torch.long), categories=[7])
+    ag.viewer = lambda slots: ([worlds[s] for s in slots], [None] * len(slots))
+    acts = []
+    while not acts or acts[-1] != STOP:
+        acts.append(int(ag.step(np.array([0]), None)[0]))
+        if acts[-1] == FORWARD:
+            ag.bumped(0)
+    # The sweep, then the searcher's two steps and its stop, held as a look's is.
+    assert acts == [TURN_LEFT] * N_HEADINGS + [FORWARD] * 2 + list(DWELL) + [STOP]
+    # It mapped every frame from the sweep on, and felt only its own bumps.
+    assert len(then.observed) == N_HEADINGS + 3 and then.bumps == [0, 0]
+
+
 def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run, tmp_path):
     from typer.testing import CliRunner
 
