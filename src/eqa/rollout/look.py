@@ -13,13 +13,13 @@ simulator) and
   :data:`APPROACH_DEPTH` (at most :data:`APPROACH_STEPS` steps, until it bumps
   :data:`APPROACH_BUMPS` times), then turns one step each way and back (:data:`DWELL`, so that
   all 5 answer frames show the object) and stops;
-- where it marks none, sweeps left for one full turn, and then goes back to the heading where
-  the weak target (probability at least 0.2) was largest, if any, and dwells there;
+- where it marks none, sweeps left for one full turn and stops where it began (given ``then``,
+  a modular navigator, it hands over there instead: :data:`SEARCH_SUFFIX`);
 - stops one action before the episode's limit in any case, so that it still stops by itself.
 
 Questions about a room (no object category) stop where the navigator stopped. Rows are the
 navigator's row name with :data:`LOOK_SUFFIX` ("LSTM+Q-PPO+Look"); docs/NAVIGATION.md item 6
-has what it changed on val.
+has what it changed on val and test.
 """
 
 from __future__ import annotations
