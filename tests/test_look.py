@@ -191,15 +191,17 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
     nav = str(run / "nav_lstm-q.pt")
     w = RolloutWorker(tiny, str(run / "cnn.pt"), str(run / "vqa.pt"),
                       {"LSTM+Q": nav, "LSTM+Q+Look": nav})  # fmt: skip
+    rows = ["LSTM+Q", "LSTM+Q+Look", "Question-only+Look"]
     try:
         eps = []
         for hid in sorted(ds["splits"]["test"]):
             qs = [q["id"] for q in ds["questions"].get(hid, [])]
-            eps += w.run_house(HouseJob(hid, qs, ["T10", "T30"], ["LSTM+Q", "LSTM+Q+Look"]))[0]
+            eps += w.run_house(HouseJob(hid, qs, ["T10", "T30"], rows))[0]
     finally:
         w.close()
+    object_q = {q["id"] for qs in ds["questions"].values() for q in qs
+                if q["target"].get("object") is not None}  # fmt: skip
     base = {(e.question, e.spawn): e for e in eps if e.row == "LSTM+Q"}
-    looked = 0
     for e in (e for e in eps if e.row == "LSTM+Q+Look"):
         b = base[(e.question, e.spawn)]
         if not b.stopped:  # it never stopped: nothing to look at, the same episode
@@ -208,6 +210,10 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
         # The navigator's actions up to its stop, then turns and steps, and a stop of its own.
         n = len(b.actions) - 1
         assert e.actions[:n] == b.actions[:n] and e.stopped
-        assert set(e.actions[n:-1]) <= {FORWARD, TURN_LEFT, TURN_RIGHT}
-        looked += len(e.actions) > len(b.actions)
-    assert looked > 0
+    # Standing where it was spawned (the Question-only agent stops at once), it looks around
+    # for the object of every object question, and stops by itself; a room question stops.
+    stay = [e for e in eps if e.row == "Question-only+Look"]
+    assert stay and all(e.stopped for e in stay)
+    for e in stay:
+        assert set(e.actions[:-1]) <= {FORWARD, TURN_LEFT, TURN_RIGHT}
+        assert (len(e.actions) > 1) == (e.question in object_q)

@@ -42,7 +42,7 @@ from eqa.parallel import WorkerPool, default_workers
 from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
 from eqa.rollout.agents import QUESTION_ONLY, Agent, RandomAgent, ReplayAgent, row_agent
-from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX, AfterStop, LookAgent
+from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX, AfterStop, LookAgent, base_row
 from eqa.rollout.modular import (
     MODULAR_ROWS,
     PERCEPTION_CKPT,
@@ -332,7 +332,10 @@ class RolloutWorker:
             ag = (
                 ModularAgent(self.perception(row), affinity=self.affinity())
                 if row in MODULAR_ROWS
-                else row_agent(row, self.models, job.seed, job.sample)
+                # A look row drives its own checkpoint where it has one, else the baseline's.
+                else row_agent(
+                    row if row in self.models else base_row(row), self.models, job.seed, job.sample
+                )
             )
             if row.endswith(LOOK_SUFFIX):
                 ag = LookAgent(ag, self.perception("Modular-CNN"), job.max_actions)

@@ -53,6 +53,14 @@ APPROACH_BUMPS = 2
 WEAK_RETURN = False
 
 
+def base_row(row: str) -> str:
+    """The row of the navigator a look or search row wraps ("LSTM+Q-PPO+Look" -> "LSTM+Q-PPO")."""
+    for suffix in (LOOK_SUFFIX, SEARCH_SUFFIX):
+        if row.endswith(suffix):
+            return row[: -len(suffix)]
+    return row
+
+
 def sighting(mask: np.ndarray, depth: np.ndarray) -> tuple[float, float] | None:
     """Bearing and median planar distance (m) of a mask's pixels, if it has enough.
 
