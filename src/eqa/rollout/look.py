@@ -103,8 +103,9 @@ class AfterStop(Agent):
         self.dwell = np.full(self.n, -1)  # index into DWELL once it holds the view
 
     def hierarchy(self, i: int):
-        """The inner navigator's decisions (PACMAN), where it records them."""
-        return self.inner.hierarchy(i)
+        """The inner navigator's decisions (PACMAN), where it records them; else None."""
+        record = getattr(self.inner, "hierarchy", None)
+        return record(i) if record is not None else None
 
     def bumped(self, i: int) -> None:
         """Episode ``i``'s last forward move collided (passed on once ``inner`` has stopped)."""
@@ -194,7 +195,7 @@ class LookAgent(AfterStop):
 
     def _bumped(self, i: int) -> None:
         self.bumps[i] += 1
-        if self.searching[i]:
+        if self.then is not None and self.searching[i]:
             self.then.bumped(i)
 
     def _after(self, idx, frames, poses):
