@@ -20,12 +20,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eqa.data.format import load_dataset  # noqa: E402
-from eqa.evaluate.nav import LEARNED, SPAWNS, episode_metrics, paired_difference  # noqa: E402
+from eqa.evaluate.nav import LEARNED, SPAWNS, paired_difference  # noqa: E402
 from eqa.models.checkpoint import SHIPPED  # noqa: E402
-from eqa.parallel import WorkerPool  # noqa: E402
-from eqa.rollout.episodes import HouseJob, RolloutWorker  # noqa: E402
 from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX  # noqa: E402
-from modular_common import val_houses  # noqa: E402
+from modular_common import row_metrics, val_houses  # noqa: E402
 
 
 def main() -> None:
@@ -47,15 +45,7 @@ def main() -> None:
         "data_dir": args.data, "cnn_ckpt": str(ck / "cnn.pt"), "vqa_ckpt": str(ck / "vqa.pt"),
         "navigators": rows, "nav_vqa_ckpt": args.nav_vqa,
     }  # fmt: skip
-    jobs = [
-        HouseJob(h, [q["id"] for q in ds["questions"][h]], list(SPAWNS), [*rows, "Forward-only"])
-        for h in houses if ds["questions"].get(h)
-    ]  # fmt: skip
-    per: dict[tuple[str, str], dict[str, dict]] = {}
-    with WorkerPool(args.workers, RolloutWorker, **worker) as pool:
-        for eps, _ in pool.imap(RolloutWorker.run_house, jobs):
-            for e in eps:
-                per.setdefault((e.row, e.spawn), {})[e.question] = episode_metrics(e)
+    per = row_metrics(ds, houses, worker, list(rows), args.workers)
     print(f"{len(houses)} val houses; {args.row} against {look}")
     for sp in SPAWNS:
         line = [sp]

@@ -11,9 +11,11 @@ from pathlib import Path
 
 import torch
 
+from eqa.evaluate.nav import SPAWNS, episode_metrics
 from eqa.models.checkpoint import SHIPPED
+from eqa.parallel import WorkerPool
 from eqa.rollout import modular
-from eqa.rollout.episodes import RolloutWorker
+from eqa.rollout.episodes import HouseJob, RolloutWorker
 
 
 def parser(doc: str, houses: str, rows: tuple = modular.MODULAR_ROWS) -> argparse.ArgumentParser:
@@ -63,3 +65,24 @@ def val_houses(dataset: dict, spec: str) -> list[str]:
     """The houses ``A:B`` of the sorted val split."""
     a, b = map(int, spec.split(":"))
     return sorted(dataset["splits"]["val"])[a:b]
+
+
+def row_metrics(
+    dataset: dict, houses: list[str], worker: dict, rows: list[str], workers: int
+) -> dict[tuple[str, str], dict[str, dict]]:
+    """Per (row, spawn), each question's episode metrics: ``rows`` and Forward-only on ``houses``.
+
+    Every question of those houses from T-10 / T-30 / T-50, in the lockstep jobs of ``eqa eval
+    nav``, on a pool of ``workers`` :class:`RolloutWorker` s made with ``worker``'s arguments.
+    """
+    qs = dataset["questions"]
+    jobs = [
+        HouseJob(h, [q["id"] for q in qs[h]], list(SPAWNS), [*rows, "Forward-only"])
+        for h in houses if qs.get(h)
+    ]  # fmt: skip
+    per: dict[tuple[str, str], dict[str, dict]] = {}
+    with WorkerPool(workers, RolloutWorker, **worker) as pool:
+        for eps, _ in pool.imap(RolloutWorker.run_house, jobs):
+            for e in eps:
+                per.setdefault((e.row, e.spawn), {})[e.question] = episode_metrics(e)
+    return per

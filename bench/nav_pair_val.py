@@ -19,11 +19,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eqa.data.format import load_dataset  # noqa: E402
-from eqa.evaluate.nav import PAIRED_METRICS, SPAWNS, episode_metrics, paired_difference  # noqa: E402
+from eqa.evaluate.nav import PAIRED_METRICS, SPAWNS, paired_difference  # noqa: E402
 from eqa.models.checkpoint import SHIPPED  # noqa: E402
-from eqa.parallel import WorkerPool  # noqa: E402
-from eqa.rollout.episodes import HouseJob, RolloutWorker  # noqa: E402
-from modular_common import val_houses  # noqa: E402
+from modular_common import row_metrics, val_houses  # noqa: E402
 
 
 def main() -> None:
@@ -44,15 +42,7 @@ def main() -> None:
         "vqa_ckpt": str(SHIPPED / "vqa.pt"), "navigators": rows,
         "kinds": {r: args.kind for r in rows}, "nav_vqa_ckpt": args.nav_vqa,
     }  # fmt: skip
-    jobs = [
-        HouseJob(h, [q["id"] for q in ds["questions"][h]], list(SPAWNS), [*rows, "Forward-only"])
-        for h in houses if ds["questions"].get(h)
-    ]  # fmt: skip
-    per: dict[tuple[str, str], dict[str, dict]] = {}
-    with WorkerPool(args.workers, RolloutWorker, **worker) as pool:
-        for eps, _ in pool.imap(RolloutWorker.run_house, jobs):
-            for e in eps:
-                per.setdefault((e.row, e.spawn), {})[e.question] = episode_metrics(e)
+    per = row_metrics(ds, houses, worker, list(rows), args.workers)
     print(f"{len(houses)} val houses; A = {args.a}, B = {args.b}")
     for sp in SPAWNS:
         a, b, f = per[("A", sp)], per[("B", sp)], per[("Forward-only", sp)]
