@@ -22,19 +22,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eqa.data.format import load_dataset  # noqa: E402
 from eqa.evaluate.nav import LEARNED, SPAWNS, paired_difference  # noqa: E402
 from eqa.models.checkpoint import SHIPPED  # noqa: E402
-from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX  # noqa: E402
-from modular_common import row_metrics, val_houses  # noqa: E402
+from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX, base_row  # noqa: E402
+from modular_common import paired_options, row_metrics, val_houses  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--row", default="LSTM+Q-PPO", choices=list(LEARNED))
+    navigators = [r for r in LEARNED if base_row(r) == r]  # not the look rows
+    ap.add_argument("--row", default="LSTM+Q-PPO", choices=navigators)
     ap.add_argument("--then", default=LOOK_SUFFIX, choices=[LOOK_SUFFIX, SEARCH_SUFFIX])
     ap.add_argument("--ckpt", default=str(SHIPPED), help="folder of the networks")
-    ap.add_argument("--data", default="data/eqa-v1")
-    ap.add_argument("--houses", default="0:1000", help="A:B, a slice of the sorted val houses")
-    ap.add_argument("--nav-vqa", default=None, help="answer with this vqa-nav.pt instead")
-    ap.add_argument("--workers", type=int, default=2)
+    paired_options(ap)
     args = ap.parse_args()
     ds = load_dataset(args.data)
     houses = val_houses(ds, args.houses)

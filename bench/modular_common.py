@@ -28,6 +28,14 @@ def parser(doc: str, houses: str, rows: tuple = modular.MODULAR_ROWS) -> argpars
     return ap
 
 
+def paired_options(ap: argparse.ArgumentParser) -> None:
+    """The paired val scripts' options: --data, --houses (all by default), --nav-vqa, --workers."""
+    ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument("--houses", default="0:1000", help="A:B, a slice of the sorted val houses")
+    ap.add_argument("--nav-vqa", default=None, help="answer with this vqa-nav.pt instead")
+    ap.add_argument("--workers", type=int, default=2)
+
+
 def one_spawn(ap: argparse.ArgumentParser, spawn: str) -> None:
     """Options --spawn (one of T10 / T30 / T50, default ``spawn``) and --set (see :func:`patch`)."""
     ap.add_argument("--spawn", default=spawn, choices=["T10", "T30", "T50"])

@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eqa.data.format import load_dataset  # noqa: E402
 from eqa.evaluate.nav import PAIRED_METRICS, SPAWNS, paired_difference  # noqa: E402
 from eqa.models.checkpoint import SHIPPED  # noqa: E402
-from modular_common import row_metrics, val_houses  # noqa: E402
+from modular_common import paired_options, row_metrics, val_houses  # noqa: E402
 
 
 def main() -> None:
@@ -29,10 +29,7 @@ def main() -> None:
     ap.add_argument("a")
     ap.add_argument("b")
     ap.add_argument("--kind", required=True, help="the checkpoints' navigator, e.g. lstm-q-ppo")
-    ap.add_argument("--data", default="data/eqa-v1")
-    ap.add_argument("--houses", default="0:1000", help="A:B, a slice of the sorted val houses")
-    ap.add_argument("--nav-vqa", default=None, help="answer with this vqa-nav.pt instead")
-    ap.add_argument("--workers", type=int, default=2)
+    paired_options(ap)
     args = ap.parse_args()
     ds = load_dataset(args.data)
     houses = val_houses(ds, args.houses)
