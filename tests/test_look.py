@@ -178,13 +178,18 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
     from eqa.evaluate.nav import eval_nav
     from eqa.rollout.episodes import HouseJob, RolloutWorker
 
-    # Without the perception network the look row is refused by name, with the fix.
-    with pytest.raises(FileNotFoundError, match="eqa train perception"):
+    # A missing checkpoint or perception network is refused by name, with the fix.
+    with pytest.raises(FileNotFoundError, match="nav_lstm-q-ppo.pt"):
         eval_nav(tiny, tiny_run, "test", rows=["LSTM+Q-PPO+Look"], workers=1)
     runner = CliRunner()
     run = tmp_path / "run"
     shutil.copytree(tiny_run, run)
-    for cmd in (["train", "perception"], ["train", "nav", "--model", "lstm-q"]):
+    for cmd in (["train", "nav", "--model", "lstm-q"], ["train", "perception"]):
+        if cmd[1] == "perception":
+            shutil.copy(run / "nav_lstm-q.pt", run / "nav_lstm-q-ppo.pt")
+            with pytest.raises(FileNotFoundError, match="eqa train perception"):
+                eval_nav(tiny, run, "test", rows=["LSTM+Q-PPO+Look"], workers=1)
+            (run / "nav_lstm-q-ppo.pt").unlink()
         r = runner.invoke(app, [*cmd, "--data", str(tiny), "--run", str(run), "--preset", "tiny"])
         assert r.exit_code == 0, r.output
     ds = load_dataset(tiny)
@@ -197,6 +202,9 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
         for hid in sorted(ds["splits"]["test"]):
             qs = [q["id"] for q in ds["questions"].get(hid, [])]
             eps += w.run_house(HouseJob(hid, qs, ["T10", "T30"], rows))[0]
+        # Only baselines that start like any agent can be wrapped without a checkpoint.
+        with pytest.raises(ValueError, match="Random\\+Look"):
+            w.run_house(HouseJob(hid, qs, ["T10"], ["Random+Look"]))
     finally:
         w.close()
     object_q = {q["id"] for qs in ds["questions"].values() for q in qs

@@ -287,7 +287,8 @@ def eval_nav(
     if unknown:
         raise ValueError(f"unknown rows {unknown}; choose from {', '.join(ROWS)}")
     missing = [r for r in wanted if r in LEARNED and r not in navs]
-    if any(r.endswith(LOOK_SUFFIX) for r in missing) and not perception.exists():
+    # A look row's checkpoint is there, its perception network is not.
+    if any(r.endswith(LOOK_SUFFIX) and (ckpt_dir / LEARNED[r]).exists() for r in missing):
         raise FileNotFoundError(
             f"{perception}: missing (the look rows' perception network); train it with "
             f"`eqa train perception --run {ckpt_dir}`, or leave those rows out"

@@ -332,10 +332,7 @@ class RolloutWorker:
             ag = (
                 ModularAgent(self.perception(row), affinity=self.affinity())
                 if row in MODULAR_ROWS
-                # A look row drives its own checkpoint where it has one, else the baseline's.
-                else row_agent(
-                    row if row in self.models else base_row(row), self.models, job.seed, job.sample
-                )
+                else row_agent(self._driver(row), self.models, job.seed, job.sample)
             )
             if row.endswith(LOOK_SUFFIX):
                 ag = LookAgent(ag, self.perception("Modular-CNN"), job.max_actions)
@@ -360,7 +357,8 @@ class RolloutWorker:
                 relations = [question_relation(p) is not None for p in programs]
                 ag.start(tokens, first, categories=category_ids(programs), relations=relations)
                 if isinstance(ag, AfterStop):
-                    ag.viewer = self._viewer(members)
+                    searches = isinstance(ag, LookAgent) and ag.then is not None
+                    ag.viewer = self._viewer(members, depth=searches)
             else:
                 ag.start(tokens, first)
             for slot, e in enumerate(members):
@@ -368,15 +366,36 @@ class RolloutWorker:
             agents[row] = ag
         return agents
 
-    def _viewer(self, members: list[_Running]):
-        """Episode slots -> their frames now (RGB and depth) and poses: an AfterStop's viewer."""
+    def _driver(self, row: str) -> str:
+        """The row whose agent ``row`` runs: itself, or a look row's baseline without a checkpoint.
+
+        A look row drives its own checkpoint (loaded under the look row's name) where it has one;
+        else only Forward-only and Question-only, whose agents start like any other, can be
+        wrapped.
+        """
+        base = base_row(row)
+        if row in self.models or base == row:
+            return row
+        if base not in ("Forward-only", QUESTION_ONLY):
+            raise ValueError(
+                f"row {row!r}: load its navigator under that name, or wrap Forward-only or "
+                f"{QUESTION_ONLY}"
+            )
+        return base
+
+    def _viewer(self, members: list[_Running], depth: bool):
+        """Episode slots -> their frames now and poses: an AfterStop's viewer.
+
+        RGB, and the depth where ``depth`` (the modular navigator of a search row maps it).
+        """
 
         def frames(slots) -> tuple[list, list]:
             poses = [members[s].poses[-1] for s in slots]
             views = [
-                self.renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, semantic=False)
+                self.renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=depth,
+                                     semantic=False)
                 for x, y, h in poses
-            ]
+            ]  # fmt: skip
             return views, poses
 
         return frames
