@@ -128,9 +128,15 @@ def test_the_viewer_replays_a_recorded_episode_from_its_own_spawn(client):
 def test_the_viewer_shows_the_modular_navigator(client):
     c, drive = client
     q = drive.tasks("test")[0]
+    moves = {"forward", "left", "right", "stop"}
     w = c.get("/api/watch", params={"question": q[0], "spawn": q[1], "row": "Modular-True"})
     assert w.status_code == 200, w.text
-    assert w.json()["actions"] and set(w.json()["actions"]) <= {"forward", "left", "right", "stop"}
+    assert w.json()["actions"] and set(w.json()["actions"]) <= moves
+    # The shipped run has perception.pt, so the look row is offered and can be watched.
+    assert "LSTM+Q-PPO+Look" in c.get("/api/rows").json()
+    w = c.get("/api/watch", params={"question": q[0], "spawn": q[1], "row": "LSTM+Q-PPO+Look"})
+    assert w.status_code == 200, w.text
+    assert w.json()["actions"] and set(w.json()["actions"]) <= moves
 
 
 def test_eval_counts_people_but_not_tests(data, tiny_run):
