@@ -10,8 +10,8 @@ import torch
 from eqa.params import AGENT
 from eqa.rollout import look
 from eqa.rollout.agents import Agent
-from eqa.rollout.look import DWELL, LookAgent, sighting
-from eqa.rollout.modular import _rays
+from eqa.rollout.look import DWELL, LOOK_PIXELS, LookAgent
+from eqa.rollout.modular import _rays, sighting
 from eqa.sim.agent import FORWARD, N_HEADINGS, STOP, TURN_LEFT, TURN_RIGHT
 
 SIZE = 40  # the fake perception's frame (pixels)
@@ -74,9 +74,9 @@ def perceive(worlds):
     return call
 
 
-def run(worlds, categories, max_actions=100, walk=0):
+def run(worlds, categories, max_actions=100, walk=0, then=None):
     """Drive one LookAgent over ``worlds`` until every episode stops or runs out."""
-    ag = LookAgent(Stops(walk), perceive(worlds), max_actions)
+    ag = LookAgent(Stops(walk), perceive(worlds), max_actions, then)
     ag.start(torch.zeros(len(worlds), 3, dtype=torch.long), categories=categories)
     ag.viewer = lambda slots: ([worlds[s] for s in slots], [None] * len(slots))
     actions = [[] for _ in worlds]
@@ -97,11 +97,11 @@ def test_the_sighting_is_the_mean_bearing_and_the_median_distance():
     mask = np.zeros((SIZE, SIZE), dtype=bool)
     mask[:, :3] = True  # the left edge of the view
     depth = np.full((SIZE, SIZE), 2.0)
-    bearing, dist = sighting(mask, depth)
+    bearing, dist = sighting(mask, depth, LOOK_PIXELS)
     assert bearing == pytest.approx(math.radians(AGENT.vfov_deg) / 2, abs=0.06)
     assert dist == pytest.approx(2.0 * math.sqrt(1 + right[0, 1] ** 2), rel=0.05)
     assert sighting(mask & (np.arange(SIZE) == 0)[None, :] & (np.arange(SIZE) < 5)[:, None],
-                    depth) is None  # fmt: skip
+                    depth, LOOK_PIXELS) is None  # fmt: skip
 
 
 def test_it_turns_to_the_object_walks_up_to_it_and_holds_the_view():
@@ -155,15 +155,9 @@ class Searcher:
 
 def test_a_search_row_hands_a_fruitless_sweep_to_the_modular_navigator_and_holds_its_view():
     worlds = [World(obj=None, dist=3.0)]
+    worlds[0].bumps_at = 10.0  # every forward move bumps
     then = Searcher()
-    ag = LookAgent(Stops(), perceive(worlds), 100, then=then)
-    ag.start(torch.zeros(1, 3, dtype=torch.long), categories=[7])
-    ag.viewer = lambda slots: ([worlds[s] for s in slots], [None] * len(slots))
-    acts = []
-    while not acts or acts[-1] != STOP:
-        acts.append(int(ag.step(np.array([0]), None)[0]))
-        if acts[-1] == FORWARD:
-            ag.bumped(0)
+    (acts,) = run(worlds, [7], then=then)
     # The sweep, then the searcher's two steps and its stop, held as a look's is.
     assert acts == [TURN_LEFT] * N_HEADINGS + [FORWARD] * 2 + list(DWELL) + [STOP]
     # It mapped every frame from the sweep on, and felt only its own bumps.

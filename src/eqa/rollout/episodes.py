@@ -42,7 +42,7 @@ from eqa.parallel import WorkerPool, default_workers
 from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
 from eqa.rollout.agents import QUESTION_ONLY, Agent, RandomAgent, ReplayAgent, row_agent
-from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX, AfterStop, LookAgent, base_row
+from eqa.rollout.look import SEARCH_SUFFIX, LookAgent, base_row
 from eqa.rollout.modular import (
     MODULAR_ROWS,
     PERCEPTION_CKPT,
@@ -334,11 +334,14 @@ class RolloutWorker:
                 if row in MODULAR_ROWS
                 else row_agent(self._driver(row), self.models, job.seed, job.sample)
             )
-            if row.endswith(LOOK_SUFFIX):
-                ag = LookAgent(ag, self.perception("Modular-CNN"), job.max_actions)
-            elif row.endswith(SEARCH_SUFFIX):
-                then = ModularAgent(self.perception("Modular-CNN"), affinity=self.affinity())
-                ag = LookAgent(ag, self.perception("Modular-CNN"), job.max_actions, then)
+            if base_row(row) != row:  # a look (or search) row wraps its navigator
+                seer = self.perception("Modular-CNN")
+                then = (
+                    ModularAgent(seer, affinity=self.affinity())
+                    if row.endswith(SEARCH_SUFFIX)
+                    else None
+                )
+                ag = LookAgent(ag, seer, job.max_actions, then)
             tokens = torch.from_numpy(question_tokens([e.q["question"] for e in members], qv))
             first = [e.first_prev for e in members]
             if isinstance(ag, RandomAgent):
@@ -352,13 +355,12 @@ class RolloutWorker:
                     for e in members
                 ]
                 ag.start(tokens, first, actions=plans)
-            elif isinstance(ag, (ModularAgent, AfterStop)):
+            elif isinstance(ag, (ModularAgent, LookAgent)):
                 programs = [e.q["program"] for e in members]
                 relations = [question_relation(p) is not None for p in programs]
                 ag.start(tokens, first, categories=category_ids(programs), relations=relations)
-                if isinstance(ag, AfterStop):
-                    searches = isinstance(ag, LookAgent) and ag.then is not None
-                    ag.viewer = self._viewer(members, depth=searches)
+                if isinstance(ag, LookAgent):
+                    ag.viewer = self._viewer(members, depth=ag.then is not None)
             else:
                 ag.start(tokens, first)
             for slot, e in enumerate(members):
@@ -384,19 +386,14 @@ class RolloutWorker:
         return base
 
     def _viewer(self, members: list[_Running], depth: bool):
-        """Episode slots -> their frames now and poses: an AfterStop's viewer.
+        """Episode slots -> their frames now and poses: a LookAgent's viewer.
 
         RGB, and the depth where ``depth`` (the modular navigator of a search row maps it).
         """
 
         def frames(slots) -> tuple[list, list]:
-            poses = [members[s].poses[-1] for s in slots]
-            views = [
-                self.renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=depth,
-                                     semantic=False)
-                for x, y, h in poses
-            ]  # fmt: skip
-            return views, poses
+            runs = [members[s] for s in slots]
+            return _views(self.renderer, runs, depth=depth), [e.poses[-1] for e in runs]
 
         return frames
 
@@ -432,7 +429,8 @@ class RolloutWorker:
                 f = feats([e.poses[-1] for e in sub]) if ag.needs_features else None
                 slots = np.array([e.slot for e in sub])
                 if isinstance(ag, ModularAgent):
-                    ag.observe(slots, _views(renderer, sub, ag), [e.poses[-1] for e in sub])
+                    views = _views(renderer, sub, semantic=ag.perception.needs_semantic)
+                    ag.observe(slots, views, [e.poses[-1] for e in sub])
                 acts = ag.step(slots, f)
                 for k, (e, a) in enumerate(zip(sub, acts, strict=True)):
                     a = int(a)
@@ -440,7 +438,7 @@ class RolloutWorker:
                         e.frames.append(f[k])
                     e.actions.append(a)
                     e.pose, bumped = step_pose(e.pose, a, collider)
-                    if bumped and isinstance(ag, (ModularAgent, AfterStop)):
+                    if bumped and isinstance(ag, (ModularAgent, LookAgent)):
                         ag.bumped(e.slot)
                     e.poses.append([e.pose.x, e.pose.y, e.pose.heading])
                     if a == STOP:
@@ -548,11 +546,12 @@ class RolloutWorker:
         return out
 
 
-def _views(renderer: Renderer, runs: list[_Running], agent: ModularAgent) -> list:
-    """The frames (RGB and depth; semantic where the perception reads it) from the runs' poses."""
-    sem = agent.perception.needs_semantic
+def _views(
+    renderer: Renderer, runs: list[_Running], semantic: bool = False, depth: bool = True
+) -> list:
+    """The frames from the runs' poses: RGB, and depth and semantic where asked for."""
     return [
-        renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, semantic=sem)
+        renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=depth, semantic=semantic)
         for x, y, h in (e.poses[-1] for e in runs)
     ]
 

@@ -32,7 +32,7 @@ import torch
 
 from eqa.params import AGENT
 from eqa.rollout.agents import Agent
-from eqa.rollout.modular import TARGET_PIXELS, ModularAgent, _rays
+from eqa.rollout.modular import TARGET_PIXELS, ModularAgent, sighting
 from eqa.sim.agent import FORWARD, N_HEADINGS, STOP, TURN_LEFT, TURN_RIGHT
 
 LOOK_SUFFIX = "+Look"  # a row of LookAgent over the navigator of the row before it
@@ -61,31 +61,34 @@ def base_row(row: str) -> str:
     return row
 
 
-def sighting(mask: np.ndarray, depth: np.ndarray) -> tuple[float, float] | None:
-    """Bearing and median planar distance (m) of a mask's pixels, if it has enough.
+class LookAgent(Agent):
+    """``inner`` navigates; once it stops, face what ``perception`` takes for the object.
 
-    The bearing is in radians from straight ahead, left positive.
-    """
-    if mask.sum() < LOOK_PIXELS:
-        return None
-    right, _ = _rays(*mask.shape)
-    r = right[mask]
-    return -float(np.mean(np.arctan(r))), float(np.median(depth[mask] * np.sqrt(1.0 + r**2)))
-
-
-class AfterStop(Agent):
-    """``inner`` navigates; once it chooses stop, :meth:`_after` acts for the episode instead.
-
-    Only object questions go on (a room question stops where ``inner`` stopped). Every episode
-    stops by itself one action before the limit. The runner sets :attr:`viewer`: a function
-    from episode slots to their current frames (RGB and depth) and poses ([x, y, heading]).
+    The module's docstring has the rule. Only object questions go on (a room question stops
+    where ``inner`` stopped); every episode stops by itself one action before the limit. The
+    runner sets :attr:`viewer`: a function from episode slots to their current frames and poses
+    ([x, y, heading]).
     """
 
-    def __init__(self, inner: Agent, max_actions: int = AGENT.max_actions):
-        """Wrap ``inner``; ``max_actions``: the episodes' action limit."""
+    def __init__(
+        self,
+        inner: Agent,
+        perception,
+        max_actions: int = AGENT.max_actions,
+        then: ModularAgent | None = None,
+    ):
+        """Wrap ``inner``; ``perception`` as the modular navigator's; the episodes' action limit.
+
+        ``then``: where a whole sweep marks nothing, this modular navigator (its map made of
+        the sweep's frames, its heading prior the heading where ``inner`` stopped) searches
+        with the actions left, goes to the object it finds and faces it (a search row; its
+        frames need depth).
+        """
         super().__init__()
         self.inner = inner
+        self.perception = perception
         self.max_actions = max_actions
+        self.then = then
         self.needs_features = inner.needs_features
         self.viewer: Callable[[np.ndarray], tuple[list, list]] | None = None
 
@@ -97,10 +100,21 @@ class AfterStop(Agent):
         super().start(tokens, first_prev)
         self.inner.start(tokens, first_prev)
         self.categories = np.asarray(categories if categories is not None else [-1] * self.n)
-        self.relations = list(relations) if relations is not None else [False] * self.n
-        self.after = np.zeros(self.n, dtype=bool)  # inner has stopped: _after acts
+        if self.then is not None:
+            rel = list(relations) if relations is not None else [False] * self.n
+            cats = [int(c) for c in self.categories]
+            self.then.start(tokens, first_prev, categories=cats, relations=rel)
+        self.after = np.zeros(self.n, dtype=bool)  # inner has stopped: the look acts
+        self.searching = np.zeros(self.n, dtype=bool)  # handed over to ``then``
         self.taken = np.zeros(self.n, dtype=int)  # actions since the spawn
         self.dwell = np.full(self.n, -1)  # index into DWELL once it holds the view
+        self.looked = np.zeros(self.n, dtype=int)  # look turns taken (DWELL aside)
+        self.seen = np.zeros(self.n, dtype=bool)  # the object was marked in some look frame
+        self.rel = np.zeros(self.n, dtype=int)  # heading (turns, mod N_HEADINGS) from the stop
+        self.swept = np.zeros(self.n, dtype=int)  # sweep turns taken
+        self.approached = np.zeros(self.n, dtype=int)  # steps toward the object
+        self.bumps = np.zeros(self.n, dtype=int)  # collisions while approaching
+        self.weak = np.zeros((self.n, N_HEADINGS), dtype=int)  # weak pixels per heading
 
     def hierarchy(self, i: int):
         """The inner navigator's decisions (PACMAN), where it records them; else None."""
@@ -108,12 +122,12 @@ class AfterStop(Agent):
         return record(i) if record is not None else None
 
     def bumped(self, i: int) -> None:
-        """Episode ``i``'s last forward move collided (passed on once ``inner`` has stopped)."""
-        if self.after[i]:
-            self._bumped(i)
-
-    def _bumped(self, i: int) -> None:
-        pass
+        """Episode ``i``'s last forward move collided (counted once ``inner`` has stopped)."""
+        if not self.after[i]:
+            return
+        self.bumps[i] += 1
+        if self.then is not None and self.searching[i]:
+            self.then.bumped(i)
 
     def _act(self, idx, feats, forced):
         if forced is not None:
@@ -132,73 +146,15 @@ class AfterStop(Agent):
         rest = going & ~holding
         if rest.any():
             if self.viewer is None:
-                raise RuntimeError(f"{type(self).__name__} needs its viewer set by the runner")
+                raise RuntimeError("LookAgent needs its viewer set by the runner")
             sel = idx[rest]
             frames, poses = self.viewer(sel)
             out[rest] = self._after(sel, frames, poses)
         self.taken[idx] += 1
         return out
 
-    def _after(self, idx: np.ndarray, frames: list, poses: list) -> list[int]:
-        raise NotImplementedError
-
-    def _hold(self, i: int) -> int:
-        """Facing the object: the first of the DWELL turns (stop where there are none)."""
-        if not DWELL:
-            return STOP
-        self.dwell[i] = 0
-        return self._held(i)
-
-    def _held(self, i: int) -> int:
-        k = self.dwell[i]
-        self.dwell[i] += 1
-        return DWELL[k] if k < len(DWELL) else STOP
-
-
-class LookAgent(AfterStop):
-    """After ``inner`` stops, face what ``perception`` takes for the object; walk up; hold.
-
-    The module's docstring has the rule.
-    """
-
-    def __init__(
-        self,
-        inner: Agent,
-        perception,
-        max_actions: int = AGENT.max_actions,
-        then: ModularAgent | None = None,
-    ):
-        """Wrap ``inner``; ``perception`` as the modular navigator's; the episodes' action limit.
-
-        ``then``: where a whole sweep marks nothing, this modular navigator (its map made of
-        the sweep's frames, its heading prior the heading where ``inner`` stopped) searches
-        with the actions left, goes to the object it finds and faces it (a search row).
-        """
-        super().__init__(inner, max_actions)
-        self.perception = perception
-        self.then = then
-
-    def start(self, tokens, first_prev=None, categories=None, relations=None):
-        """Begin the episodes (:meth:`AfterStop.start`)."""
-        super().start(tokens, first_prev, categories, relations)
-        if self.then is not None:
-            cats = [int(c) for c in self.categories]
-            self.then.start(tokens, first_prev, categories=cats, relations=self.relations)
-        self.searching = np.zeros(self.n, dtype=bool)  # handed over to ``then``
-        self.looked = np.zeros(self.n, dtype=int)  # look turns taken (DWELL aside)
-        self.seen = np.zeros(self.n, dtype=bool)  # the object was marked in some look frame
-        self.rel = np.zeros(self.n, dtype=int)  # heading (turns, mod N_HEADINGS) from the stop
-        self.swept = np.zeros(self.n, dtype=int)  # sweep turns taken
-        self.approached = np.zeros(self.n, dtype=int)  # steps toward the object
-        self.bumps = np.zeros(self.n, dtype=int)  # collisions while approaching
-        self.weak = np.zeros((self.n, N_HEADINGS), dtype=int)  # weak pixels per heading
-
-    def _bumped(self, i: int) -> None:
-        self.bumps[i] += 1
-        if self.then is not None and self.searching[i]:
-            self.then.bumped(i)
-
     def _after(self, idx, frames, poses):
+        """The actions of episodes ``idx`` whose navigator has stopped and that hold no view."""
         out = np.full(len(idx), STOP, dtype=np.int64)
         looking = ~self.searching[idx]
         if self.then is not None:
@@ -210,7 +166,7 @@ class LookAgent(AfterStop):
             if weak is None:
                 weak = mask
             out[looking] = [
-                self._look(i, sighting(m, d), int(w.sum()))
+                self._look(i, sighting(m, d, LOOK_PIXELS), int(w.sum()))
                 for i, m, d, w in zip(sel, mask, depth, weak, strict=True)
             ]
         swept = looking & (out == SWEPT)
@@ -225,6 +181,18 @@ class LookAgent(AfterStop):
                     for i, a in zip(idx[search], acts, strict=True)
                 ]
         return list(out)
+
+    def _hold(self, i: int) -> int:
+        """Facing the object: the first of the DWELL turns (stop where there are none)."""
+        if not DWELL:
+            return STOP
+        self.dwell[i] = 0
+        return self._held(i)
+
+    def _held(self, i: int) -> int:
+        k = self.dwell[i]
+        self.dwell[i] += 1
+        return DWELL[k] if k < len(DWELL) else STOP
 
     def _look(self, i: int, seen: tuple[float, float] | None, weak: int) -> int:
         """The next look action of episode ``i``: its frame's :func:`sighting`, weak pixels."""

@@ -420,6 +420,22 @@ def _rays(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     return np.broadcast_to(right[None, :], (h, w)), np.broadcast_to(up[:, None], (h, w))
 
 
+def sighting(mask: np.ndarray, depth: np.ndarray, min_pixels: int, right=None):
+    """Bearing and median planar distance (m) of a frame's target pixels, if it has enough.
+
+    The bearing is in radians from straight ahead, left positive; only pixels of finite depth
+    count. ``right``: :func:`_rays`' first array for the frame's size (made here if None).
+    Returns None below ``min_pixels`` pixels.
+    """
+    tgt = mask & np.isfinite(depth)
+    if tgt.sum() < min_pixels:
+        return None
+    if right is None:
+        right, _ = _rays(*mask.shape)
+    r = right[tgt]
+    return -float(np.mean(np.arctan(r))), float(np.median(depth[tgt] * np.sqrt(1.0 + r**2)))
+
+
 class ModularAgent(Agent):
     """The modular navigator over a batch of episodes (see the module's docstring).
 
@@ -542,12 +558,11 @@ class ModularAgent(Agent):
 
     def _sighting(self, depth, mask, right, hd) -> tuple[float, float] | None:
         """Median horizontal distance (m) and mean bearing of a frame's target pixels, if any."""
-        tgt = mask & np.isfinite(depth)
-        if tgt.sum() < self.perception.min_pixels:
+        seen = sighting(mask, depth, self.perception.min_pixels, right)
+        if seen is None:
             return None
-        r = right[tgt]
-        planar = float(np.median(depth[tgt] * np.sqrt(1.0 + r**2)))
-        return planar, hd * 2 * math.pi / N_HEADINGS - float(np.mean(np.arctan(r)))
+        offset, planar = seen
+        return planar, hd * 2 * math.pi / N_HEADINGS + offset
 
     @staticmethod
     def _others(m: _Map, category: int, depth, cats, right, x, y, hd) -> None:
