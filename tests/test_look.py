@@ -1,5 +1,6 @@
 """Looking before answering (``+Look`` rows): turn to the object, walk up to it, hold the view."""
 
+import json
 import math
 import shutil
 
@@ -20,11 +21,10 @@ SIZE = 40  # the fake perception's frame (pixels)
 class Stops(Agent):
     """A navigator that stops at once (or after ``walk`` forward steps)."""
 
-    needs_features = False
-
-    def __init__(self, walk: int = 0):
+    def __init__(self, walk: int = 0, needs_features: bool = False):
         super().__init__()
         self.walk = walk
+        self.needs_features = needs_features
 
     def start(self, tokens, first_prev=None):
         super().start(tokens, first_prev)
@@ -74,15 +74,21 @@ def perceive(worlds):
     return call
 
 
-def run(worlds, categories, max_actions=100, walk=0, then=None):
-    """Drive one LookAgent over ``worlds`` until every episode stops or runs out."""
-    ag = LookAgent(Stops(walk), perceive(worlds), max_actions, then)
+def run(worlds, categories, max_actions=100, walk=0, then=None, reads=None):
+    """Drive one LookAgent over ``worlds`` until every episode stops or runs out.
+
+    ``reads``: a list that collects, per step, which live episodes read features (the
+    navigator then needs them).
+    """
+    ag = LookAgent(Stops(walk, reads is not None), perceive(worlds), max_actions, then)
     ag.start(torch.zeros(len(worlds), 3, dtype=torch.long), categories=categories)
     ag.viewer = lambda slots: ([worlds[s] for s in slots], [None] * len(slots))
     actions = [[] for _ in worlds]
     live = list(range(len(worlds)))
     while live:
-        acts = ag.step(np.array(live), None)
+        if reads is not None:
+            reads.append(dict(zip(live, ag.reads_features(np.array(live)), strict=True)))
+        acts = ag.step(np.array(live), torch.zeros(len(live), 8) if reads is not None else None)
         for i, a in zip(list(live), acts, strict=True):
             actions[i].append(int(a))
             if worlds[i].apply(int(a)):
@@ -134,6 +140,36 @@ def test_looking_never_outlasts_the_action_limit_and_the_navigator_acts_unchange
     (acts,) = run(worlds, [7], max_actions=12, walk=5)
     assert acts[:5] == [FORWARD] * 5  # the navigator's own actions, until it stops
     assert len(acts) == 12 and acts[-1] == STOP and set(acts[5:-1]) == {TURN_LEFT}
+
+
+def test_only_the_navigators_steps_read_features():
+    # The runner renders and encodes a frame only for an episode whose navigator still acts.
+    worlds = [World(obj=None, dist=3.0), World(obj=-2, dist=3.0), World(obj=5, dist=1.0)]
+    reads: list[dict] = []
+    acts = run(worlds, [7, 7, -1], walk=2, reads=reads)
+    for i, a in enumerate(acts):
+        mine = [r[i] for r in reads if i in r]
+        assert len(mine) == len(a)
+        assert mine == [True] * 3 + [False] * (len(a) - 3)  # 2 steps and the navigator's stop
+    assert len(acts[2]) == 3  # a room question ends with the navigator
+
+
+def test_features_are_computed_only_where_read():
+    from eqa.rollout.episodes import _features
+
+    class Cache:
+        def __init__(self):
+            self.asked: list = []
+
+        def __call__(self, poses):
+            self.asked += poses
+            return torch.tensor([[float(p[0]), 1.0] for p in poses])
+
+    runs = [type("R", (), {"poses": [[x, 0, 0]]})() for x in (1, 2, 3)]
+    cache = Cache()
+    f = _features(cache, runs, np.array([True, False, True]))
+    assert cache.asked == [[1, 0, 0], [3, 0, 0]]
+    assert f.tolist() == [[1.0, 1.0], [0.0, 0.0], [3.0, 1.0]]
 
 
 class Searcher:
@@ -195,7 +231,7 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
         eps = []
         for hid in sorted(ds["splits"]["test"]):
             qs = [q["id"] for q in ds["questions"].get(hid, [])]
-            eps += w.run_house(HouseJob(hid, qs, ["T10", "T30"], rows))[0]
+            eps += w.run_house(HouseJob(hid, qs, ["T10", "T30"], rows, record=True))[0]
         # Only baselines that start like any agent can be wrapped without a checkpoint.
         with pytest.raises(ValueError, match="Random\\+Look"):
             w.run_house(HouseJob(hid, qs, ["T10"], ["Random+Look"]))
@@ -206,6 +242,8 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
     base = {(e.question, e.spawn): e for e in eps if e.row == "LSTM+Q"}
     for e in (e for e in eps if e.row == "LSTM+Q+Look"):
         b = base[(e.question, e.spawn)]
+        # Features are encoded only while the navigator acts: the look reads its own frames.
+        assert len(e.record["frames"]) == e.record["warmup"] + len(b.actions)
         if not b.stopped:  # it never stopped: nothing to look at, the same episode
             assert e.actions == b.actions
             continue
@@ -219,3 +257,9 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
     for e in stay:
         assert set(e.actions[:-1]) <= {FORWARD, TURN_LEFT, TURN_RIGHT}
         assert (len(e.actions) > 1) == (e.question in object_q)
+    # The answerer for navigators' frames can learn from a look row's last frames.
+    r = runner.invoke(app, ["train", "vqa-nav", "--data", str(tiny), "--run", str(run),
+                            "--preset", "tiny", "--workers", "1", "--json",
+                            "--navigators", "lstm-q+Look,Forward-only+Look"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["train_episodes"] > 0

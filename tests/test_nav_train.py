@@ -190,9 +190,10 @@ def test_vqa_nav_learns_from_the_modular_navigators_frames(tiny, tiny_run, tmp_p
     base = ["train", "vqa-nav", "--data", str(tiny), "--run", str(run), "--preset", "tiny",
             "--workers", "1", "--json"]  # fmt: skip
     # Modular-CNN's frames need its perception network in the run: refused before any rollout.
-    r = runner.invoke(app, [*base, "--navigators", "Modular-CNN,Forward-only"])
-    assert r.exit_code != 0
-    assert "perception.pt" in r.output and "eqa train perception" in r.output
+    for whose in ("Modular-CNN,Forward-only", "Forward-only+Look"):  # a look row's too
+        r = runner.invoke(app, [*base, "--navigators", whose])
+        assert r.exit_code != 0
+        assert "perception.pt" in r.output and "eqa train perception" in r.output
     assert not (run / "vqa-nav.pt").exists()
     # A name that is neither a checkpoint in the run nor a row says what may be named.
     r = runner.invoke(app, [*base, "--navigators", "Modular-true"])

@@ -369,8 +369,9 @@ def vqa_nav(
     navigators: str | None = typer.Option(
         None,
         "--navigators",
-        help="Whose frames, comma-separated (nav_NAME.pt in the run, Forward-only, Random, "
-        "Modular-CNN, Modular-True); default: the preset's.",
+        help="Whose frames, comma-separated (nav_NAME.pt in the run, NAME+Look for it looking "
+        "before it answers, Forward-only, Random, Modular-CNN, Modular-True); default: the "
+        "preset's.",
     ),
     workers: int | None = typer.Option(
         None, "--workers", min=1, help="Rollout processes (one per core)."

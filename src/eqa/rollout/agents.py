@@ -48,6 +48,13 @@ class Agent:
             torch.full((self.n,), START) if first_prev is None else torch.as_tensor(first_prev)
         )
 
+    def reads_features(self, idx: np.ndarray) -> np.ndarray:
+        """Per episode of ``idx``, whether its next :meth:`step` reads its frame's features.
+
+        The runner renders and encodes only those; the others get zeros in their place.
+        """
+        return np.full(len(idx), self.needs_features)
+
     def step(self, idx: np.ndarray, feats: torch.Tensor | None, forced=None) -> np.ndarray:
         """Actions (len(idx),) for episodes ``idx``; with ``forced``, take those instead."""
         with torch.no_grad():

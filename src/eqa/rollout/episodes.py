@@ -97,7 +97,9 @@ class Episode:
     visible: float = float("nan")  # largest share of target-object pixels in the answer frames
     answer_poses: list = field(default_factory=list)  # the 5 poses whose frames were answered from
     attention: np.ndarray | None = None  # the answerer's weights over those 5 frames
-    record: dict[str, Any] = field(default_factory=dict)  # RL: features and decisions
+    # RL: features and decisions; "frames" holds the steps whose agent read them (a look row's
+    # end when its navigator stops)
+    record: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -426,15 +428,16 @@ class RolloutWorker:
                 sub = [e for e in active if e.row == row]
                 if not sub:
                     continue
-                f = feats([e.poses[-1] for e in sub]) if ag.needs_features else None
                 slots = np.array([e.slot for e in sub])
+                reads = ag.reads_features(slots)
+                f = _features(feats, sub, reads) if reads.any() else None
                 if isinstance(ag, ModularAgent):
                     views = _views(renderer, sub, semantic=ag.perception.needs_semantic)
                     ag.observe(slots, views, [e.poses[-1] for e in sub])
                 acts = ag.step(slots, f)
                 for k, (e, a) in enumerate(zip(sub, acts, strict=True)):
                     a = int(a)
-                    if job.record and f is not None:
+                    if job.record and f is not None and reads[k]:
                         e.frames.append(f[k])
                     e.actions.append(a)
                     e.pose, bumped = step_pose(e.pose, a, collider)
@@ -544,6 +547,16 @@ class RolloutWorker:
                 }
             out.append(ep)
         return out
+
+
+def _features(feats: FeatureCache, runs: list[_Running], reads: np.ndarray) -> torch.Tensor:
+    """Features (len(runs), D) of the runs' current views where ``reads``, zeros elsewhere."""
+    got = feats([e.poses[-1] for e, r in zip(runs, reads, strict=True) if r])
+    if reads.all():
+        return got
+    out = got.new_zeros((len(runs), got.shape[1]))
+    out[torch.from_numpy(reads)] = got
+    return out
 
 
 def _views(

@@ -116,6 +116,10 @@ class LookAgent(Agent):
         self.bumps = np.zeros(self.n, dtype=int)  # collisions while approaching
         self.weak = np.zeros((self.n, N_HEADINGS), dtype=int)  # weak pixels per heading
 
+    def reads_features(self, idx: np.ndarray) -> np.ndarray:
+        """Only episodes whose navigator still acts: the look reads its viewer's frames."""
+        return ~self.after[np.asarray(idx)] & self.inner.needs_features
+
     def hierarchy(self, i: int):
         """The inner navigator's decisions (PACMAN), where it records them; else None."""
         record = getattr(self.inner, "hierarchy", None)

@@ -32,6 +32,7 @@ from eqa.models.vqa import predict_answers
 from eqa.parallel import WorkerPool
 from eqa.progress import silent
 from eqa.rollout.episodes import HouseJob, RolloutWorker, run_pool
+from eqa.rollout.look import base_row
 from eqa.rollout.modular import MODULAR_ROWS, PERCEPTION_CKPT
 from eqa.train.common import Logger, require_in_run, resume, save_last, seed_everything
 
@@ -52,7 +53,8 @@ class VQANavConfig:
     epochs: int
     """Passes over the navigators' episodes."""
     navigators: tuple[str, ...] = ("lstm-q-dagger", "pacman-rl", "Forward-only")
-    """Whose frames: checkpoint names in the run (nav_NAME.pt), baselines (Forward-only) or
+    """Whose frames: checkpoint names in the run (nav_NAME.pt; NAME+Look looks before it
+    answers, as the table's look row, with the run's perception.pt), baselines (Forward-only) or
     modular rows (Modular-CNN, which needs the run's perception.pt; Modular-True)."""
     batch: int = 64
     """Episodes (and as many expert frame stacks) per step."""
@@ -103,16 +105,17 @@ def train_vqa_nav(
     require_in_run(run_dir, ("cnn.pt", "eqa train cnn"), ("vqa.pt", "eqa train vqa"))
     navs = {}
     for name in cfg.navigators:
-        if name == "Modular-CNN":
+        base = base_row(name)  # "lstm-q-ppo+Look": that checkpoint, looking before it answers
+        if name == "Modular-CNN" or base != name:
             require_in_run(run_dir, (PERCEPTION_CKPT, "eqa train perception"))
-        if name in BASELINE_ROWS or name in MODULAR_ROWS:
+        if base in BASELINE_ROWS or base in MODULAR_ROWS:
             continue
-        path = run_dir / f"nav_{name}.pt"
+        path = run_dir / f"nav_{base}.pt"
         if not path.exists():
             raise FileNotFoundError(
                 f"{path}: missing; train that navigator first or leave {name!r} out of "
-                "--navigators (a checkpoint name such as lstm-q-ppo, or one of "
-                f"{', '.join(BASELINE_ROWS + MODULAR_ROWS)})"
+                "--navigators (a checkpoint name such as lstm-q-ppo, with +Look to look "
+                f"before answering, or one of {', '.join(BASELINE_ROWS + MODULAR_ROWS)})"
             )
         navs[name] = str(path)
     feats, ids, enc_key = question_features(data_dir, dataset, run_dir / "cnn.pt", progress)
