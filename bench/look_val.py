@@ -25,6 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eqa.data.format import load_dataset  # noqa: E402
 from eqa.evaluate.nav import LEARNED, SPAWNS, paired_difference  # noqa: E402
+from eqa.fileio import atomic_write_text  # noqa: E402
 from eqa.models.checkpoint import SHIPPED  # noqa: E402
 from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX, base_row  # noqa: E402
 from modular_common import paired_options, row_metrics, val_houses  # noqa: E402
@@ -76,10 +77,7 @@ def main() -> None:
             line.append(f"vs --against {100 * diff['accuracy']:+.1f} ({lo:+.1f} to {hi:+.1f})")
         print(" | ".join(line), flush=True)
     if args.save:
-        saved = {f"{row} {sp}": m for (row, sp), m in per.items()}
-        tmp = Path(args.save).with_suffix(".tmp")
-        tmp.write_text(json.dumps(saved))
-        tmp.replace(args.save)
+        atomic_write_text(args.save, json.dumps({f"{r} {sp}": m for (r, sp), m in per.items()}))
 
 
 if __name__ == "__main__":

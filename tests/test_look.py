@@ -250,6 +250,7 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
         # The navigator's actions up to its stop, then turns and steps, and a stop of its own.
         n = len(b.actions) - 1
         assert e.actions[:n] == b.actions[:n] and e.stopped
+        assert set(e.actions[n:-1]) <= {FORWARD, TURN_LEFT, TURN_RIGHT}
     # Standing where it was spawned (the Question-only agent stops at once), it looks around
     # for the object of every object question, and stops by itself; a room question stops.
     stay = [e for e in eps if e.row == "Question-only+Look"]
