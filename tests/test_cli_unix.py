@@ -58,4 +58,4 @@ def test_the_clis_names_are_the_modules_names():
     assert common.NAV_MODELS == MODELS and common.NAV_ROWS == ROWS
     assert common.ANSWER_MODELS == ANSWERERS and common.PPO_ANSWERERS == PPO_ANSWERERS
     assert set(common.train_presets()) == {"tiny", "cpu", "paper"}
-    assert set(common.dataset_presets()) == {"tiny", "eqa-v1", "eqa-full", "eqa-10k"}
+    assert set(common.dataset_presets()) == {"tiny", "eqa-v1", "eqa-v1-x3", "eqa-full", "eqa-10k"}

@@ -163,7 +163,7 @@ def train_presets() -> tuple[str, ...]:
 
 
 def dataset_presets() -> tuple[str, ...]:
-    """The presets of eqa/configs/datasets.toml (tiny, eqa-v1, eqa-full, eqa-10k)."""
+    """The presets of eqa/configs/datasets.toml (tiny, eqa-v1, eqa-v1-x3, eqa-full, eqa-10k)."""
     return _preset_names("datasets.toml")
 
 
