@@ -4,9 +4,10 @@
 
 Both navigators (and Forward-only) run every val question from T-10 / T-30 / T-50 in the same
 lockstep jobs as ``eqa eval nav`` (greedy, the shipped CNN and VQA), on both cores. Prints,
-per spawn, accuracy, d_T and %stop of each, and B minus A question by question with a 95%
-bootstrap interval: the comparison the table's ``paired`` makes against the baselines, here
-between two candidates, so that a change is judged on val before it is shipped.
+per spawn, accuracy, d_T, %stop and %r_T (ending in the target's room) of each, and B minus A
+question by question with a 95% bootstrap interval: the comparison the table's ``paired`` makes
+against the baselines, here between two candidates, so that a change is judged on val before
+it is shipped.
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ def main() -> None:
             acc = 100 * np.mean([x["accuracy"] for x in m.values()])
             d_t = np.nanmean([x["d_T"] for x in m.values()])
             stop = 100 * np.mean([x["stop"] for x in m.values()])
-            line.append(f"{name} {acc:.1f}% d_T {d_t:.2f} stop {stop:.0f}%")
+            room = 100 * np.mean([x["r_T"] for x in m.values()])
+            line.append(f"{name} {acc:.1f}% d_T {d_t:.2f} stop {stop:.0f}% r_T {room:.0f}%")
         diff = paired_difference(b, a)
         for k in PAIRED_METRICS:  # accuracy in points, d_T in metres
             scale = 100 if k == "accuracy" else 1
