@@ -699,3 +699,93 @@ def test_a_long_search_ignores_the_near_frontiers_and_keeps_its_heading(monkeypa
     assert action(11) == FORWARD  # ... unless frontiers that near are ignored
     monkeypatch.setattr(modular, "LONG_AFTER", 0)
     assert action(11) == TURN_LEFT  # off
+
+
+def test_the_floors_colour_tells_the_room_type_and_the_question_names_the_room_it_wants(tiny):
+    from eqa.house.catalog import ROOM_TYPES
+    from eqa.rollout.rooms import colour_bins, fit_room_colours, room_prior, wanted_rooms
+
+    ds = load_dataset(tiny, check_houses=False)
+    houses = [load_house(house_path(tiny, ds, h)) for h in ds["splits"]["train"]]
+    prior = room_prior(houses)
+    sofa = SEMANTIC_ID["sofa"]
+    where = [r.type for h in houses for o in h.objects if o.category == "sofa"
+             for r in h.rooms if r.id == o.room]  # fmt: skip
+    assert where and prior[sofa].sum() == pytest.approx(1.0)
+    k = ROOM_TYPES.index(where[0])
+    assert prior[sofa, k] == pytest.approx(where.count(where[0]) / len(where))
+
+    # A question naming its room wants that room; one that does not, where its object stands.
+    named = [{"op": "rooms"}, {"op": "filter_room_type", "args": ["garage"]},
+             {"op": "objects_in"}, {"op": "filter_category", "args": ["sofa"]}]  # fmt: skip
+    plain = [{"op": "objects"}, {"op": "filter_category", "args": ["sofa"]}]
+    want = wanted_rooms([named, plain, [{"op": "rooms"}]], prior)
+    assert want[0].tolist() == [float(t == "garage") for t in ROOM_TYPES]
+    assert np.allclose(want[1], prior[sofa]) and not want[2].any()
+
+    # The colour table, counted on train frames, names the room of the floor in val houses'
+    # frames far better than the commonest type would.
+    table = fit_room_colours(tiny, ds, n=200)
+    assert table.shape == (16**3, len(ROOM_TYPES)) and np.allclose(table.sum(1), 1.0)
+    hits = total = 0
+    counts = np.zeros(len(ROOM_TYPES))
+    with Renderer(64) as r:
+        for hid in ds["splits"]["val"]:
+            house = load_house(house_path(tiny, ds, hid))
+            r.load(house_mesh(house))
+            grid = OccupancyGrid(house)
+            for i, j in np.argwhere(grid.free)[::97][:10]:
+                x, y = grid.cell_to_world(int(i), int(j))
+                for h in range(0, N_HEADINGS, 10):
+                    f = r.render(x, y, h * 2 * math.pi / N_HEADINGS)
+                    on = (f.category == SEMANTIC_ID["floor"]) & (f.room > 0)
+                    truth = np.array([ROOM_TYPES.index(house.rooms[k - 1].type) for k in
+                                      f.room[on]], dtype=int)  # fmt: skip
+                    pred = table[colour_bins(f.rgb[on])].argmax(1)
+                    hits, total = hits + int((pred == truth).sum()), total + len(truth)
+                    counts += np.bincount(truth, minlength=len(ROOM_TYPES))
+    assert total > 1000
+    assert hits / total > 0.8 and hits / total > counts.max() / total + 0.3
+
+
+def test_the_room_lure_maps_the_wanted_rooms_floor_and_draws_exploration_to_it(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.rollout.rooms import floor_room_scores
+    from eqa.sim.agent import TURN_LEFT, TURN_RIGHT
+
+    # Floor pixels score by their colour's room types and the question's wish; walls score 0.
+    table = np.zeros((16**3, 9), np.float32)
+    table[:, 0] = 1.0  # every colour: a living room ...
+    table[0, :2] = 0.0, 1.0  # ... but black, a kitchen
+    rgb = np.full((4, 4, 3), 200, np.uint8)
+    rgb[:2] = 0
+    floor = np.ones((4, 4), bool)
+    floor[:, 0] = False
+    score = floor_room_scores(rgb, floor, table, np.eye(9)[1])  # wants a kitchen
+    assert score[:2, 1:].min() == 1.0 and score[2:].max() == 0.0 and score[:, 0].max() == 0.0
+
+    # A frame of floor 1-2 m ahead maps the mean score of the pixels landing in each cell.
+    right, _ = modular._rays(8, 8)
+    depth = np.full((8, 8), np.inf)
+    depth[6:] = 1.5
+    m = _Map(origin=(0.0, 0.0), heading=0)
+    ModularAgent._room(m, np.full((8, 8), 0.5), depth, np.ones((8, 8), bool), right, 0, 0, 0)
+    assert m.room is not None and m.room_n is not None
+    mean = m.room / np.maximum(m.room_n, 1.0)
+    i, j = np.nonzero(m.room_n)
+    x, _ = m.centre(i, j)
+    assert np.allclose(mean[i, j], 0.5) and np.all(np.abs(x - 1.5) < 0.5)
+
+    # The corridor, the heading prior off: the nearer west end, unless the east end opens on
+    # floor of the wanted room.
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    monkeypatch.setattr(modular, "ROOM_LURE", 10.0)
+    m, i0, j0 = _corridor()
+    agent = ModularAgent(TruePerception(), colours=table)
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[-1], wanted=np.eye(9)[1:2])
+    assert _first_action(agent, m) == TURN_LEFT
+    m.room, m.room_n = np.zeros_like(m.free), np.zeros_like(m.free)
+    m.room[i0, j0 + 14], m.room_n[i0, j0 + 14] = 0.9, 1.0
+    assert _first_action(agent, m) == TURN_RIGHT
+    monkeypatch.setattr(modular, "ROOM_LURE", 0.0)
+    assert _first_action(agent, m) == TURN_LEFT

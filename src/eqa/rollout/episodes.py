@@ -41,6 +41,7 @@ from eqa.models.nav import N_FRAMES, START, STOP
 from eqa.parallel import WorkerPool, default_workers
 from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
+from eqa.rollout import modular
 from eqa.rollout.agents import QUESTION_ONLY, Agent, RandomAgent, ReplayAgent, row_agent
 from eqa.rollout.look import SEARCH_SUFFIX, LookAgent, base_row
 from eqa.rollout.modular import (
@@ -53,6 +54,7 @@ from eqa.rollout.modular import (
     question_relation,
     room_affinity,
 )
+from eqa.rollout.rooms import room_colours, room_prior, wanted_rooms
 from eqa.sim.agent import N_HEADINGS, Collider, Pose, step_pose
 from eqa.sim.render import Renderer
 
@@ -242,6 +244,8 @@ class RolloutWorker:
         self.cnn_ckpt = cnn_ckpt
         self._perceptions: dict[str, Any] = {}
         self._affinity: np.ndarray | None = None
+        self._room_prior: np.ndarray | None = None
+        self._colours: np.ndarray | None = None
         kinds = kinds or {}
         self.models = {
             row: load_navigator(p, self.dataset, kinds.get(row))[0] for row, p in navigators.items()
@@ -279,6 +283,17 @@ class RolloutWorker:
             houses = (load_house(house_path(self.data_dir, self.dataset, h)) for h in train)
             self._affinity = room_affinity(houses)
         return self._affinity
+
+    def rooms(self) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+        """The room lure's colour table and room prior (:mod:`eqa.rollout.rooms`), if it is on."""
+        if not modular.ROOM_LURE:
+            return None, None
+        if self._room_prior is None:
+            train = self.dataset["splits"]["train"]
+            houses = (load_house(house_path(self.data_dir, self.dataset, h)) for h in train)
+            self._room_prior = room_prior(houses)
+            self._colours = room_colours(self.data_dir, self.dataset)
+        return self._colours, self._room_prior
 
     def run_bundle(self, bundle: dict) -> list[tuple[list[Episode], dict]]:
         """Several house jobs sharing ``bundle["weights"]`` (sent once per worker, not per job)."""
@@ -331,8 +346,9 @@ class RolloutWorker:
         agents = {}
         for row in job.rows:
             members = [e for e in runs if e.row == row]
+            colours, prior = self.rooms() if row in MODULAR_ROWS else (None, None)
             ag = (
-                ModularAgent(self.perception(row), affinity=self.affinity())
+                ModularAgent(self.perception(row), affinity=self.affinity(), colours=colours)
                 if row in MODULAR_ROWS
                 else row_agent(self._driver(row), self.models, job.seed, job.sample)
             )
@@ -360,7 +376,12 @@ class RolloutWorker:
             elif isinstance(ag, (ModularAgent, LookAgent)):
                 programs = [e.q["program"] for e in members]
                 relations = [question_relation(p) is not None for p in programs]
-                ag.start(tokens, first, categories=category_ids(programs), relations=relations)
+                cats = category_ids(programs)
+                if isinstance(ag, ModularAgent) and prior is not None:
+                    wanted = wanted_rooms(programs, prior)
+                    ag.start(tokens, first, categories=cats, relations=relations, wanted=wanted)
+                else:
+                    ag.start(tokens, first, categories=cats, relations=relations)
                 if isinstance(ag, LookAgent):
                     ag.viewer = self._viewer(members, depth=ag.then is not None)
             else:

@@ -49,6 +49,7 @@ from eqa.house.model import House
 from eqa.models.cnn import OUTPUT_STRIDE
 from eqa.params import AGENT
 from eqa.rollout.agents import Agent
+from eqa.rollout.rooms import floor_room_scores
 from eqa.sim.agent import FORWARD, N_HEADINGS, STOP, TURN_LEFT, TURN_RIGHT
 
 FLOOR = SEMANTIC_ID["floor"]
@@ -88,6 +89,12 @@ HEADING_PRIOR = 1.0
 LURE = 10.0
 LURE_RADIUS = 2.0
 LURE_PIXELS = 12
+# The question's room, by the floor's colour (:mod:`eqa.rollout.rooms`): each mapped floor cell
+# holds how likely it lies in a room type the question wants (the room it names, else the
+# types its object stands in across the train houses); a frontier within ROOM_RADIUS (m) of
+# such floor costs ROOM_LURE times that likelihood actions less (0: off).
+ROOM_LURE = 0.0
+ROOM_RADIUS = 1.0
 # After FALLBACK_AFTER frames, an episode that has mapped no target goes for where the network
 # gave the target a probability of at least FALLBACK_CONFIDENCE (a weak target), so that it
 # ends looking at its best guess instead of wherever exploring left it (0: never). Val houses
@@ -314,6 +321,8 @@ class _Map:
     target: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), np.float32))
     bumps: np.ndarray = field(default_factory=lambda: np.zeros((MAP_CELLS, MAP_CELLS), bool))
     lure: np.ndarray | None = None  # per cell, the largest room affinity mapped there
+    room: np.ndarray | None = None  # per cell, summed floor scores (ROOM_LURE) ...
+    room_n: np.ndarray | None = None  # ... over this many floor pixels
     others: np.ndarray | None = None  # pixels of other objects mapped per cell (RELATE_FACE)
     weak: np.ndarray | None = None  # weak target pixels mapped per cell (FALLBACK_AFTER)
     seen: int = 0  # frames observed
@@ -446,22 +455,28 @@ class ModularAgent(Agent):
     needs_features = False
     needs_views = True
 
-    def __init__(self, perception, seed: int = 0, sample: bool = False, affinity=None):
+    def __init__(
+        self, perception, seed: int = 0, sample: bool = False, affinity=None, colours=None
+    ):
         """A navigator seeing through ``perception``.
 
         ``perception``: a :class:`CnnPerception` or a :class:`TruePerception`; ``affinity``:
-        :func:`room_affinity` of the train houses (for :data:`LURE`).
+        :func:`room_affinity` of the train houses (for :data:`LURE`); ``colours``:
+        :func:`eqa.rollout.rooms.room_colours` (for :data:`ROOM_LURE`).
         """
         super().__init__(seed=seed, sample=sample)
         self.perception = perception
         self.affinity = affinity
+        self.colours = colours
 
-    def start(self, tokens, first_prev=None, categories=None, relations=None):
+    def start(self, tokens, first_prev=None, categories=None, relations=None, wanted=None):
         """Per episode, the object the question names (``categories``, semantic ids).
 
-        ``relations``: per episode, whether the question asks what stands in a relation to it.
+        ``relations``: per episode, whether the question asks what stands in a relation to it;
+        ``wanted``: (N, R) :func:`eqa.rollout.rooms.wanted_rooms` (for :data:`ROOM_LURE`).
         """
         super().start(tokens, first_prev)
+        self.wanted = wanted
         self.categories = list(categories)
         self.relations = list(relations) if relations is not None else [False] * self.n
         self.maps: dict[int, _Map] = {}  # by episode, from its first observation
@@ -473,6 +488,7 @@ class ModularAgent(Agent):
         depth, mask, floor, labels, weak = self.perception(frames, cats)
         h, w = depth.shape[1:]
         right, up = _rays(h, w)
+        rooms = ROOM_LURE and self.colours is not None and self.wanted is not None
         for k, i in enumerate(idx):
             x, y, hd = poses[k]
             if i not in self.maps:
@@ -490,6 +506,11 @@ class ModularAgent(Agent):
                 self._lure(
                     m, self.affinity[self.categories[i]], depth[k], labels[k], right, x, y, hd
                 )
+            if rooms:
+                s = frames[k].rgb.shape[0] // h
+                rgb = frames[k].rgb[s // 2 :: s, s // 2 :: s][:h, :w]
+                score = floor_room_scores(rgb, floor[k], self.colours, self.wanted[i])
+                self._room(m, score, depth[k], floor[k], right, x, y, hd)
 
     def bumped(self, i: int) -> None:
         """Episode ``i``'s last forward move collided: the cell ahead is an obstacle."""
@@ -594,6 +615,22 @@ class ModularAgent(Agent):
         if m.lure is None:
             m.lure = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
         np.maximum.at(m.lure, (i[ok], j[ok]), w[show][ok].astype(np.float32))
+
+    @staticmethod
+    def _room(m: _Map, score, depth, floor, right, x, y, hd) -> None:
+        """Map this frame's floor pixels' scores of lying in a wanted room (ROOM_LURE)."""
+        show = floor & np.isfinite(depth) & (depth < MAX_RANGE)
+        if not show.any():
+            return
+        if m.room is None:
+            m.room = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
+            m.room_n = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
+        yaw = hd * 2 * math.pi / N_HEADINGS
+        c, s = math.cos(yaw), math.sin(yaw)
+        i, j = m.landing(x, y, c, s, depth[show].astype(np.float64), right[show])
+        ok = m.inside(i, j)
+        np.add.at(m.room, (i[ok], j[ok]), score[show][ok].astype(np.float32))
+        np.add.at(m.room_n, (i[ok], j[ok]), 1.0)
 
     def _act(self, idx, feats, forced):
         if forced is not None:
@@ -703,6 +740,11 @@ class ModularAgent(Agent):
             size = 2 * int(round(LURE_RADIUS / CELL)) + 1
             near = ndimage.maximum_filter(m.lure[local.win], size=size, mode="constant")
             cost -= LURE * near[fi, fj]
+        if ROOM_LURE and m.room is not None and m.room_n is not None:
+            mean = m.room[local.win] / np.maximum(m.room_n[local.win], 1.0)
+            size = 2 * int(round(ROOM_RADIUS / CELL)) + 1
+            near = ndimage.maximum_filter(mean, size=size, mode="constant")
+            cost -= ROOM_LURE * near[fi, fj]
         cost[~ok] = np.inf
         k = int(np.argmin(cost))
         m.goal = (int(fi[k]) + r0, int(fj[k]) + c0)
