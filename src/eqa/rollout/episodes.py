@@ -284,11 +284,11 @@ class RolloutWorker:
             self._affinity = room_affinity(houses)
         return self._affinity
 
-    def rooms(self) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    def rooms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The room lure's colour table and room prior (:mod:`eqa.rollout.rooms`), if it is on."""
         if not modular.ROOM_LURE:
             return None, None
-        if self._room_prior is None:
+        if self._room_prior is None or self._colours is None:
             train = self.dataset["splits"]["train"]
             houses = (load_house(house_path(self.data_dir, self.dataset, h)) for h in train)
             self._room_prior = room_prior(houses)

@@ -622,7 +622,7 @@ class ModularAgent(Agent):
         show = floor & np.isfinite(depth) & (depth < MAX_RANGE)
         if not show.any():
             return
-        if m.room is None:
+        if m.room is None or m.room_n is None:
             m.room = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
             m.room_n = np.zeros((MAP_CELLS, MAP_CELLS), np.float32)
         yaw = hd * 2 * math.pi / N_HEADINGS
