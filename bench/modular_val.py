@@ -17,11 +17,11 @@ errors cost); ``--depth-error K`` gives it the render's depth plus K times the n
 (what a network K times as wrong would cost); ``--thresholds`` gives Modular-CNN per-category
 target thresholds (a JSON file of category names, from ``bench/perception_detect.py
 --calibrate``); ``--nav-vqa`` (a ``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same
-episodes once more, answered by that answerer. Prints accuracy, d_T, %stop and %vis per spawn
-for the houses ``A:B`` of the sorted val split, answered by the shipped VQA, then the accuracy
-per question type. One process, one core (two runs side by side do not slow each other): about
-90 s per run of 5 houses for Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305
-questions: 11 minutes on this workplace's machine).
+episodes once more, answered by that answerer. Prints accuracy, d_T, %stop, %vis, %r_T and
+%r_e per spawn for the houses ``A:B`` of the sorted val split, answered by the shipped VQA, then
+the accuracy per question type. One process, one core (two runs side by side do not slow each
+other): about 90 s per run of 5 houses for Modular-True, about 3 minutes for Modular-CNN (houses
+0:27, 305 questions: 11 minutes on this workplace's machine).
 """
 
 from __future__ import annotations
@@ -196,7 +196,7 @@ def report(label: str, table: dict, row: str) -> None:
     cells = table["rows"][row]
     line = "  ".join(
         f"{sp}: acc {c['accuracy'] * 100:4.1f} dT {c['d_T']:.2f} stop {c['stop'] * 100:3.0f}"
-        f" vis {c['visible'] * 100:3.0f}"
+        f" vis {c['visible'] * 100:3.0f} rT {c['r_T'] * 100:3.0f} re {c['r_e'] * 100:3.0f}"
         for sp, c in cells.items()
     )
     print(f"{label}  {line}", flush=True)

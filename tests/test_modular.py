@@ -789,3 +789,17 @@ def test_the_room_lure_maps_the_wanted_rooms_floor_and_draws_exploration_to_it(m
     assert _first_action(agent, m) == TURN_RIGHT
     monkeypatch.setattr(modular, "ROOM_LURE", 0.0)
     assert _first_action(agent, m) == TURN_LEFT
+
+
+def test_the_room_gate_drops_targets_on_floor_of_the_wrong_room(monkeypatch):
+    from eqa.rollout import modular
+
+    # Three target cells: by floor of a wanted room, by floor of another, and by no floor seen.
+    room, n = np.zeros((40, 40), np.float32), np.zeros((40, 40), np.float32)
+    room[5, 5], n[5, 5] = 0.9, 1.0
+    room[20, 20], n[20, 20] = 0.0, 3.0
+    monkeypatch.setattr(modular, "ROOM_GATE", 0.1)
+    ok = modular._room_allows(room, n)
+    assert ok[5, 8] and ok[35, 35] and not ok[20, 22]
+    monkeypatch.setattr(modular, "ROOM_GATE", 0.95)
+    assert not modular._room_allows(room, n)[5, 8]

@@ -286,7 +286,7 @@ class RolloutWorker:
 
     def rooms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The room lure's colour table and room prior (:mod:`eqa.rollout.rooms`), if it is on."""
-        if not modular.ROOM_LURE:
+        if not (modular.ROOM_LURE or modular.ROOM_GATE):
             return None, None
         if self._room_prior is None or self._colours is None:
             train = self.dataset["splits"]["train"]

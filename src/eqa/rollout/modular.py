@@ -95,6 +95,10 @@ LURE_PIXELS = 12
 # such floor costs ROOM_LURE times that likelihood actions less (0: off).
 ROOM_LURE = 0.0
 ROOM_RADIUS = 1.0
+# With ROOM_GATE, target (and weak target) cells are ignored where the floor mapped within
+# ROOM_RADIUS of them scores under ROOM_GATE: a detection in a room the question's object does
+# not stand in is taken for a false one (cells with no floor mapped nearby are kept; 0: off).
+ROOM_GATE = 0.0
 # After FALLBACK_AFTER frames, an episode that has mapped no target goes for where the network
 # gave the target a probability of at least FALLBACK_CONFIDENCE (a weak target), so that it
 # ends looking at its best guess instead of wherever exploring left it (0: never). Val houses
@@ -488,7 +492,7 @@ class ModularAgent(Agent):
         depth, mask, floor, labels, weak = self.perception(frames, cats)
         h, w = depth.shape[1:]
         right, up = _rays(h, w)
-        rooms = ROOM_LURE and self.colours is not None and self.wanted is not None
+        rooms = (ROOM_LURE or ROOM_GATE) and self.colours is not None and self.wanted is not None
         for k, i in enumerate(idx):
             x, y, hd = poses[k]
             if i not in self.maps:
@@ -651,6 +655,8 @@ class ModularAgent(Agent):
         late = FALLBACK_AFTER and m.seen > FALLBACK_AFTER
         if late and m.weak is not None and target.sum() < self.perception.min_pixels:
             target = m.weak[win]  # nothing sure found in time: the best guess
+        if ROOM_GATE and m.room is not None and m.room_n is not None:
+            target = target * _room_allows(m.room[win], m.room_n[win])
         tgt = target > 0
         local = _Local(m, win, x, y, hd, ai, aj, blocked, known)
         if target.sum() >= self.perception.min_pixels:
@@ -759,6 +765,14 @@ class ModularAgent(Agent):
         if abs(diff) <= FACE_TOLERANCE:
             return STOP
         return TURN_LEFT if diff > 0 else TURN_RIGHT
+
+
+def _room_allows(room: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Cells whose floor within ROOM_RADIUS scores at least ROOM_GATE, or shows no floor."""
+    mean = np.where(n > 0, room / np.maximum(n, 1.0), -1.0)
+    size = 2 * int(round(ROOM_RADIUS / CELL)) + 1
+    best = ndimage.maximum_filter(mean, size=size, mode="constant", cval=-1.0)
+    return (best < 0) | (best >= ROOM_GATE)
 
 
 def _between(ci: float, cj: float, tgt: np.ndarray, others: np.ndarray) -> tuple[float, float]:
