@@ -19,9 +19,12 @@ learned. Every step the agent
    :data:`STOP_RADIUS` of them; before that, the frontier between mapped free space and the
    unknown, scored by its path length plus the turns to face it plus the turns between its
    bearing from the spawn and the spawn's heading, less a lure where it has mapped objects that
-   usually share a room with the question's (all in actions: the agent prefers to keep going
-   the way it faces, the way it faced at the spawn, which is the expert's heading, and toward
-   the object's likely room; the room affinities are counted in the train houses);
+   usually share a room with the question's, and less again near floor of the room type the
+   question wants (the room it names, or where its object usually stands), told by the floor's
+   colour in the agent's own frame (:mod:`eqa.rollout.rooms`) (all in actions: the agent
+   prefers to keep going the way it faces, the way it faced at the spawn, which is the expert's
+   heading, and toward the object's likely room; the affinities, the rooms' usual objects and
+   the floors' colours are counted in the train houses);
    a Dijkstra field over the map (unknown cells cost more) gives the direction to go. After
    :data:`FALLBACK_AFTER` frames with no target mapped, the cells where the network was unsure
    of it (a weak target) serve as the target: the episode ends at its best guess;
@@ -92,12 +95,17 @@ LURE_PIXELS = 12
 # The question's room, by the floor's colour (:mod:`eqa.rollout.rooms`): each mapped floor cell
 # holds how likely it lies in a room type the question wants (the room it names, else the
 # types its object stands in across the train houses); a frontier within ROOM_RADIUS (m) of
-# such floor costs ROOM_LURE times that likelihood actions less (0: off).
-ROOM_LURE = 0.0
+# such floor costs ROOM_LURE times that likelihood actions less (0: off). Val, Modular-CNN,
+# houses 0-26 / 27-66, T-50: accuracy 32.5 / 31.3 -> 36.4 / 34.5%, d_T 4.31 / 4.40 -> 3.73 /
+# 3.65 m, %r_T 30 -> 43% (27-66); Modular-True 42.0 / 41.0 -> 48.5 / 46.2% (20 there); 10, 20
+# and 80 within a point or two of 40, a 2 m radius worse (docs/NAVIGATION.md item 8).
+ROOM_LURE = 40.0
 ROOM_RADIUS = 1.0
 # With ROOM_GATE, target (and weak target) cells are ignored where the floor mapped within
 # ROOM_RADIUS of them scores under ROOM_GATE: a detection in a room the question's object does
 # not stand in is taken for a false one (cells with no floor mapped nearby are kept; 0: off).
+# Measured, off: val houses 0-26, Modular-CNN with ROOM_LURE 20, 0.05: accuracy 54.1 / 46.2 /
+# 34.4 -> 53.4 / 46.2 / 35.1%, d_T equal to 0.02 m (docs/NAVIGATION.md item 8).
 ROOM_GATE = 0.0
 # After FALLBACK_AFTER frames, an episode that has mapped no target goes for where the network
 # gave the target a probability of at least FALLBACK_CONFIDENCE (a weak target), so that it
