@@ -97,8 +97,8 @@ LURE_PIXELS = 12
 # types its object stands in across the train houses); a frontier within ROOM_RADIUS (m) of
 # such floor costs ROOM_LURE times that likelihood actions less (0: off). Val, Modular-CNN,
 # houses 0-26 / 27-66, T-50: accuracy 32.5 / 31.3 -> 36.4 / 34.5%, d_T 4.31 / 4.40 -> 3.73 /
-# 3.65 m, %r_T 30 -> 43% (27-66); Modular-True 42.0 / 41.0 -> 48.5 / 46.2% (20 there); 10, 20
-# and 80 within a point or two of 40, a 2 m radius worse (docs/NAVIGATION.md item 8).
+# 3.65 m, %r_T 30 -> 43% (27-66); Modular-True 42.0 / 41.0 -> 48.5 / 47.5%; 10, 20 and 80
+# within a point or two of 40, a 2 m radius worse (docs/NAVIGATION.md item 8).
 ROOM_LURE = 40.0
 ROOM_RADIUS = 1.0
 # With ROOM_GATE, target (and weak target) cells are ignored where the floor mapped within
