@@ -803,3 +803,28 @@ def test_the_room_gate_drops_targets_on_floor_of_the_wrong_room(monkeypatch):
     assert ok[5, 8] and ok[35, 35] and not ok[20, 22]
     monkeypatch.setattr(modular, "ROOM_GATE", 0.95)
     assert not modular._room_allows(room, n)[5, 8]
+
+
+def test_the_colour_table_is_cached_with_the_dataset_and_refitted_when_its_recipe_changes(
+    tiny, tmp_path, monkeypatch
+):
+    import shutil
+
+    from eqa.rollout import rooms
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny, data, ignore=shutil.ignore_patterns("cache"))
+    ds = load_dataset(data, check_houses=False)
+    monkeypatch.setattr(rooms, "FIT_FRAMES", 40)
+    table = rooms.room_colours(data, ds)
+    cached = data / "cache" / rooms.COLOURS_FILE
+    assert cached.exists() and not list(cached.parent.glob("*.tmp*"))
+    assert np.array_equal(rooms.room_colours(data, ds), table)  # read back, not refitted
+
+    calls = []
+    fit = rooms.fit_room_colours
+    monkeypatch.setattr(rooms, "fit_room_colours", lambda *a: calls.append(a) or fit(*a))
+    rooms.room_colours(data, ds)
+    assert not calls
+    monkeypatch.setattr(rooms, "FIT_FRAMES", 41)  # another recipe: fitted again
+    assert rooms.room_colours(data, ds).shape == table.shape and len(calls) == 1

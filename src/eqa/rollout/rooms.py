@@ -131,7 +131,7 @@ def room_colours(data_dir, dataset: DatasetRecord) -> np.ndarray:
                 return z["table"]
     except (OSError, KeyError, ValueError):
         pass
-    table = fit_room_colours(data_dir, dataset)
+    table = fit_room_colours(data_dir, dataset, FIT_FRAMES, FIT_SEED)
     path.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     np.savez(buf, table=table, key=np.array(key))
