@@ -7,7 +7,7 @@ The row's shipped navigator, the same navigator wrapped in :class:`eqa.rollout.l
 (``--then +Look``; with ``+Search`` a fruitless sweep hands over to the modular navigator), and
 Forward-only run every val question from T-10 / T-30 / T-50 in the same lockstep jobs as
 ``eqa eval nav`` (greedy, the shipped CNN and VQA, or ``--nav-vqa``), on both cores. Prints, per
-spawn, accuracy, d_T, %stop, %vis and actions of each, and the wrapped row minus the row,
+spawn, accuracy, d_T, %stop, %vis, %r_T and actions of each, and the wrapped row minus the row,
 question by question, with a 95% bootstrap interval. ``--save`` keeps every episode's metrics;
 ``--against`` a saved run (the same houses, another ``--nav-vqa``) also prints the look row's
 difference to that run's, question by question.
@@ -20,15 +20,13 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eqa.data.format import load_dataset  # noqa: E402
 from eqa.evaluate.nav import LEARNED, SPAWNS, paired_difference  # noqa: E402
 from eqa.fileio import atomic_write_text  # noqa: E402
 from eqa.models.checkpoint import SHIPPED  # noqa: E402
 from eqa.rollout.look import LOOK_SUFFIX, SEARCH_SUFFIX, base_row  # noqa: E402
-from modular_common import paired_options, row_metrics, val_houses  # noqa: E402
+from modular_common import paired_options, row_metrics, summary_line, val_houses  # noqa: E402
 
 
 def main() -> None:
@@ -58,14 +56,7 @@ def main() -> None:
     for sp in SPAWNS:
         line = [sp]
         for name in (args.row, look, "Forward-only"):
-            m = per[(name, sp)].values()
-            acc = 100 * np.mean([x["accuracy"] for x in m])
-            d_t = np.nanmean([x["d_T"] for x in m])
-            stop = 100 * np.mean([x["stop"] for x in m])
-            vis = 100 * np.nanmean([x["visible"] for x in m])
-            acts = np.mean([x["actions"] for x in m])
-            line.append(f"{name} {acc:.1f}% d_T {d_t:.2f} stop {stop:.0f}% vis {vis:.0f}% "
-                        f"actions {acts:.0f}")  # fmt: skip
+            line.append(summary_line(name, per[(name, sp)].values()))
         diff = paired_difference(per[(look, sp)], per[(args.row, sp)])
         lo, hi = (100 * x for x in diff["ci95"]["accuracy"])
         line.append(f"{args.then} accuracy {100 * diff['accuracy']:+.1f} ({lo:+.1f} to {hi:+.1f})")

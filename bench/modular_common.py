@@ -9,6 +9,7 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from eqa.evaluate.nav import SPAWNS, episode_metrics
@@ -94,3 +95,26 @@ def row_metrics(
             for e in eps:
                 per.setdefault((e.row, e.spawn), {})[e.question] = episode_metrics(e)
     return per
+
+
+def row_summary(metrics) -> dict[str, float]:
+    """Means over one row's episodes (:func:`row_metrics` values): accuracy, %stop, %vis and
+    %r_T in percent, d_T in metres, actions; NaN cells (no d_T, no visibility) left out."""
+    m = list(metrics)
+    return {
+        "accuracy": 100 * np.mean([x["accuracy"] for x in m]),
+        "d_T": np.nanmean([x["d_T"] for x in m]),
+        "stop": 100 * np.mean([x["stop"] for x in m]),
+        "visible": 100 * np.nanmean([x["visible"] for x in m]),
+        "r_T": 100 * np.mean([x["r_T"] for x in m]),
+        "actions": np.mean([x["actions"] for x in m]),
+    }
+
+
+def summary_line(name: str, metrics, keys=("stop", "visible", "r_T", "actions")) -> str:
+    """``name acc% d_T ...`` for one row, from :func:`row_summary`, with ``keys`` after d_T."""
+    r = row_summary(metrics)
+    fmt = {"stop": "stop {:.0f}%", "visible": "vis {:.0f}%", "r_T": "r_T {:.0f}%",
+           "actions": "actions {:.0f}"}  # fmt: skip
+    return " ".join([f"{name} {r['accuracy']:.1f}% d_T {r['d_T']:.2f}"] +
+                    [fmt[k].format(r[k]) for k in keys])  # fmt: skip

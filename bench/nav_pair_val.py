@@ -16,13 +16,11 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eqa.data.format import load_dataset  # noqa: E402
 from eqa.evaluate.nav import PAIRED_METRICS, SPAWNS, paired_difference  # noqa: E402
 from eqa.models.checkpoint import SHIPPED  # noqa: E402
-from modular_common import paired_options, row_metrics, val_houses  # noqa: E402
+from modular_common import paired_options, row_metrics, summary_line, val_houses  # noqa: E402
 
 
 def main() -> None:
@@ -46,11 +44,7 @@ def main() -> None:
         a, b, f = per[("A", sp)], per[("B", sp)], per[("Forward-only", sp)]
         line = [sp]
         for name, m in (("A", a), ("B", b), ("Forward-only", f)):
-            acc = 100 * np.mean([x["accuracy"] for x in m.values()])
-            d_t = np.nanmean([x["d_T"] for x in m.values()])
-            stop = 100 * np.mean([x["stop"] for x in m.values()])
-            room = 100 * np.mean([x["r_T"] for x in m.values()])
-            line.append(f"{name} {acc:.1f}% d_T {d_t:.2f} stop {stop:.0f}% r_T {room:.0f}%")
+            line.append(summary_line(name, m.values(), keys=("stop", "r_T")))
         diff = paired_difference(b, a)
         for k in PAIRED_METRICS:  # accuracy in points, d_T in metres
             scale = 100 if k == "accuracy" else 1
