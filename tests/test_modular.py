@@ -791,7 +791,7 @@ def test_the_room_lure_maps_the_wanted_rooms_floor_and_draws_exploration_to_it(m
     assert _first_action(agent, m) == TURN_LEFT
 
 
-def test_the_room_gate_drops_targets_on_floor_of_the_wrong_room(monkeypatch):
+def test_the_room_gate_and_boost_judge_a_target_by_the_floor_around_it(monkeypatch):
     from eqa.rollout import modular
 
     # Three target cells: by floor of a wanted room, by floor of another, and by no floor seen.
@@ -803,6 +803,9 @@ def test_the_room_gate_drops_targets_on_floor_of_the_wrong_room(monkeypatch):
     assert ok[5, 8] and ok[35, 35] and not ok[20, 22]
     monkeypatch.setattr(modular, "ROOM_GATE", 0.95)
     assert not modular._room_allows(room, n)[5, 8]
+    # The boost's cells are those by floor of a wanted room, never those by no floor at all.
+    boost = modular._room_at_least(room, n, 0.5)
+    assert boost[5, 8] and not boost[20, 22] and not boost[35, 35]
 
 
 def test_the_colour_table_is_cached_with_the_dataset_and_refitted_when_its_recipe_changes(

@@ -107,6 +107,13 @@ ROOM_RADIUS = 1.0
 # Measured, off: val houses 0-26, Modular-CNN with ROOM_LURE 20, 0.05: accuracy 54.1 / 46.2 /
 # 34.4 -> 53.4 / 46.2 / 35.1%, d_T equal to 0.02 m (docs/NAVIGATION.md item 8).
 ROOM_GATE = 0.0
+# With ROOM_BOOST, where the floor mapped within ROOM_RADIUS scores at least ROOM_BOOST (the
+# agent looks into a room its object usually stands in), the weak target (FALLBACK_CONFIDENCE)
+# counts as the target from the first frame: there the object is likelier than the network's
+# training prior, so its unsure pixels are taken (0: off). Measured, off: val houses 0-26,
+# Modular-CNN, 0.5: accuracy 54.1 / 46.9 / 36.4 -> 52.1 / 44.6 / 36.1%, d_T at T-30 1.96 ->
+# 2.16 m; 0.8 no better (docs/NAVIGATION.md item 8).
+ROOM_BOOST = 0.0
 # After FALLBACK_AFTER frames, an episode that has mapped no target goes for where the network
 # gave the target a probability of at least FALLBACK_CONFIDENCE (a weak target), so that it
 # ends looking at its best guess instead of wherever exploring left it (0: never). Val houses
@@ -663,6 +670,9 @@ class ModularAgent(Agent):
         late = FALLBACK_AFTER and m.seen > FALLBACK_AFTER
         if late and m.weak is not None and target.sum() < self.perception.min_pixels:
             target = m.weak[win]  # nothing sure found in time: the best guess
+        if ROOM_BOOST and m.weak is not None and m.room is not None and m.room_n is not None:
+            boost = _room_at_least(m.room[win], m.room_n[win], ROOM_BOOST)
+            target = np.where(boost, np.maximum(target, m.weak[win]), target)
         if ROOM_GATE and m.room is not None and m.room_n is not None:
             target = target * _room_allows(m.room[win], m.room_n[win])
         tgt = target > 0
@@ -775,12 +785,22 @@ class ModularAgent(Agent):
         return TURN_LEFT if diff > 0 else TURN_RIGHT
 
 
-def _room_allows(room: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Cells whose floor within ROOM_RADIUS scores at least ROOM_GATE, or shows no floor."""
+def _room_best(room: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Per cell, the best mean floor score within ROOM_RADIUS (-1 where no floor is mapped)."""
     mean = np.where(n > 0, room / np.maximum(n, 1.0), -1.0)
     size = 2 * int(round(ROOM_RADIUS / CELL)) + 1
-    best = ndimage.maximum_filter(mean, size=size, mode="constant", cval=-1.0)
+    return ndimage.maximum_filter(mean, size=size, mode="constant", cval=-1.0)
+
+
+def _room_allows(room: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Cells whose floor within ROOM_RADIUS scores at least ROOM_GATE, or shows no floor."""
+    best = _room_best(room, n)
     return (best < 0) | (best >= ROOM_GATE)
+
+
+def _room_at_least(room: np.ndarray, n: np.ndarray, score: float) -> np.ndarray:
+    """Cells whose floor within ROOM_RADIUS scores at least ``score`` (none where no floor)."""
+    return _room_best(room, n) >= score
 
 
 def _between(ci: float, cj: float, tgt: np.ndarray, others: np.ndarray) -> tuple[float, float]:
