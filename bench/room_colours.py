@@ -22,7 +22,7 @@ from eqa.data.format import house_path, load_dataset
 from eqa.house.catalog import ROOM_TYPES, SEMANTIC_ID
 from eqa.house.mesh import house_mesh
 from eqa.house.model import load_house
-from eqa.rollout.rooms import FIT_SIZE, colour_bins, room_colours
+from eqa.rollout.rooms import FIT_SIZE, colour_bins, room_colours, room_type_ids
 from eqa.sim.agent import N_HEADINGS
 from eqa.sim.render import Renderer
 
@@ -42,9 +42,7 @@ def main() -> None:
             if hid != current:
                 house = load_house(house_path(args.data, ds, hid))
                 r.load(house_mesh(house))
-                types = np.full(len(house.rooms) + 1, -1, np.int64)
-                for rm in house.rooms:
-                    types[rm.id + 1] = ROOM_TYPES.index(rm.type)
+                types = room_type_ids(house)
                 current = hid
             f = r.render(x, y, heading * 2 * math.pi / N_HEADINGS)
             t = types[f.room]

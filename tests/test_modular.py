@@ -806,6 +806,13 @@ def test_the_room_gate_and_boost_judge_a_target_by_the_floor_around_it(monkeypat
     # The boost's cells are those by floor of a wanted room, never those by no floor at all.
     boost = modular._room_at_least(room, n, 0.5)
     assert boost[5, 8] and not boost[20, 22] and not boost[35, 35]
+    # Each knob alone turns the floor's room map on; with none of them it stays off.
+    for knob in ("ROOM_LURE", "ROOM_GATE", "ROOM_BOOST"):
+        for k in ("ROOM_LURE", "ROOM_GATE", "ROOM_BOOST"):
+            monkeypatch.setattr(modular, k, 0.5 if k == knob else 0.0)
+        assert modular.rooms_on()
+    monkeypatch.setattr(modular, "ROOM_BOOST", 0.0)
+    assert not modular.rooms_on()
 
 
 def test_the_colour_table_is_cached_with_the_dataset_and_refitted_when_its_recipe_changes(

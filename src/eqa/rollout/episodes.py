@@ -276,22 +276,26 @@ class RolloutWorker:
                 self._perceptions[row] = CnnPerception(load_perception(path))
         return self._perceptions[row]
 
+    def _count_train_houses(self) -> None:
+        """The train houses' room affinity and room prior, in one pass over their files."""
+        train = self.dataset["splits"]["train"]
+        houses = [load_house(house_path(self.data_dir, self.dataset, h)) for h in train]
+        self._affinity, self._room_prior = room_affinity(houses), room_prior(houses)
+
     def affinity(self) -> np.ndarray:
         """:func:`~eqa.rollout.modular.room_affinity` of the train houses, made on first use."""
         if self._affinity is None:
-            train = self.dataset["splits"]["train"]
-            houses = (load_house(house_path(self.data_dir, self.dataset, h)) for h in train)
-            self._affinity = room_affinity(houses)
+            self._count_train_houses()
+        assert self._affinity is not None
         return self._affinity
 
     def rooms(self) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """The room lure's colour table and room prior (:mod:`eqa.rollout.rooms`), if it is on."""
-        if not (modular.ROOM_LURE or modular.ROOM_GATE):
+        """The room knobs' colour table and room prior (:mod:`eqa.rollout.rooms`), if one is on."""
+        if not modular.rooms_on():
             return None, None
-        if self._room_prior is None or self._colours is None:
-            train = self.dataset["splits"]["train"]
-            houses = (load_house(house_path(self.data_dir, self.dataset, h)) for h in train)
-            self._room_prior = room_prior(houses)
+        if self._room_prior is None:
+            self._count_train_houses()
+        if self._colours is None:
             self._colours = room_colours(self.data_dir, self.dataset)
         return self._colours, self._room_prior
 

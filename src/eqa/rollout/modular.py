@@ -507,7 +507,7 @@ class ModularAgent(Agent):
         depth, mask, floor, labels, weak = self.perception(frames, cats)
         h, w = depth.shape[1:]
         right, up = _rays(h, w)
-        rooms = (ROOM_LURE or ROOM_GATE) and self.colours is not None and self.wanted is not None
+        rooms = rooms_on() and self.colours is not None and self.wanted is not None
         for k, i in enumerate(idx):
             x, y, hd = poses[k]
             if i not in self.maps:
@@ -783,6 +783,11 @@ class ModularAgent(Agent):
         if abs(diff) <= FACE_TOLERANCE:
             return STOP
         return TURN_LEFT if diff > 0 else TURN_RIGHT
+
+
+def rooms_on() -> bool:
+    """Whether any room knob (ROOM_LURE, ROOM_GATE, ROOM_BOOST) needs the floor's room map."""
+    return bool(ROOM_LURE or ROOM_GATE or ROOM_BOOST)
 
 
 def _room_best(room: np.ndarray, n: np.ndarray) -> np.ndarray:

@@ -49,13 +49,21 @@ def colour_bins(rgb: np.ndarray) -> np.ndarray:
     return (q[..., 0] * LEVELS + q[..., 1]) * LEVELS + q[..., 2]
 
 
+def room_type_ids(house: House) -> np.ndarray:
+    """Per render room id (room id + 1; 0 outside), its type's index in ROOM_TYPES (-1: none)."""
+    types = np.full(len(house.rooms) + 1, -1, np.int64)
+    for r in house.rooms:  # room ids are their indices (eqa.house.model checks it)
+        types[r.id + 1] = ROOM_TYPES.index(r.type)
+    return types
+
+
 def room_prior(houses: Iterable[House]) -> np.ndarray:
     """(K, R): over semantic ids, the share of a category's objects standing in each room type."""
     counts = np.zeros((len(SEMANTIC_NAMES), len(ROOM_TYPES)))
     for house in houses:
-        types = {r.id: ROOM_TYPES.index(r.type) for r in house.rooms}
+        types = room_type_ids(house)
         for o in house.objects:
-            counts[SEMANTIC_ID[o.category], types[o.room]] += 1
+            counts[SEMANTIC_ID[o.category], types[o.room + 1]] += 1
     return counts / np.maximum(counts.sum(1, keepdims=True), 1.0)
 
 
@@ -93,9 +101,7 @@ def fit_room_colours(
             if hid != current:
                 house = load_house(house_path(data_dir, dataset, hid))
                 r.load(house_mesh(house))
-                types = np.full(max(rm.id for rm in house.rooms) + 2, -1, np.int64)
-                for rm in house.rooms:
-                    types[rm.id + 1] = ROOM_TYPES.index(rm.type)
+                types = room_type_ids(house)
                 current = hid
             f = r.render(x, y, heading * 2 * math.pi / N_HEADINGS)
             t = types[f.room]
@@ -157,5 +163,6 @@ __all__ = [
     "floor_room_scores",
     "room_colours",
     "room_prior",
+    "room_type_ids",
     "wanted_rooms",
 ]
