@@ -3,14 +3,18 @@
 Usage (from the repository root, after `make demo` or `make test` made .venv):
 
     .venv/bin/python bench/answer_prior.py --row Modular-CNN --houses 0:27 \
-        --nav-vqa src/eqa/checkpoints/cpu/vqa-nav.pt
+        --nav-vqa src/eqa/checkpoints/cpu/vqa-nav.pt [--save EPISODES.npz]
 
 Runs the row on the houses ``A:B`` of the sorted val split from T-10 / T-30 / T-50 and, per
 episode, notes whether the agent mapped a sure target (at least ``TARGET_PIXELS`` target pixels:
 what makes it head for the object) by the end. Then prints, per spawn, the accuracy of each
 answerer (the paper's VQA, ``--nav-vqa`` when given, the question-only model) on the episodes
 that found the object and on those that did not, and the accuracy when the episodes that did
-not find it answer with the question-only model (the gate). One process, one core.
+not find it answer with the question-only model (the gate). ``--row`` may also be a learned
+row (``LSTM+Q-PPO+Look``: its shipped navigator), which has no map: only the second gate, the
+perception network's detections in the 5 answer frames, applies to it. ``--save`` keeps, per
+episode, every answerer's scores and the detector's target pixels in each answer frame, so that
+other gates can be scored without new rollouts. One process, one core.
 """
 
 from __future__ import annotations
@@ -23,24 +27,29 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from eqa.evaluate.nav import LEARNED
 from eqa.models.checkpoint import load_answerer
 from eqa.models.cnn import Encoder
 from eqa.models.vqa import predict_answers
 from eqa.rollout import modular
-from eqa.rollout.episodes import VISIBLE_SHARE, HouseJob
+from eqa.rollout.episodes import VISIBLE_SHARE, HouseJob, RolloutWorker
 from eqa.sim.agent import N_HEADINGS
 from eqa.train.vqa_nav import stack_episodes
 from modular_common import parser, patch, val_houses, worker
 
 
 def main() -> None:
-    ap = parser(__doc__, "0:27", rows=(*modular.MODULAR_ROWS, "Forward-only"))
+    ap = parser(__doc__, "0:27", rows=(*modular.MODULAR_ROWS, "Forward-only", *LEARNED))
     ap.add_argument("--nav-vqa", help="a vqa-nav.pt: its answers too")
     ap.add_argument("--set", default="{}", help="JSON of eqa.rollout.modular constants to patch")
     ap.add_argument("--json", help="write the per-episode records here")
+    ap.add_argument("--save", help="write scores and detections per episode to this .npz")
     args = ap.parse_args()
     patch(json.loads(args.set))
     w = worker(args)
+    if args.row in LEARNED:  # the same worker, with the row's shipped navigator
+        nav = {args.row: str(Path(args.ckpt) / LEARNED[args.row])}
+        w = RolloutWorker(args.data, w.cnn_ckpt, str(Path(args.ckpt) / "vqa.pt"), nav)
     ds = w.dataset
     dim = Encoder.feature_dim(w.size)
     ckpt = Path(args.ckpt)
@@ -51,6 +60,7 @@ def main() -> None:
     answer = w._answer
 
     seen: dict[tuple[str, str], bool] = {}
+    pixels: dict[tuple[str, str], list[int]] = {}
     detector = w.perception("Modular-CNN")
 
     def spy(runs, agents, *rest):
@@ -69,6 +79,9 @@ def main() -> None:
             mask = detector(frames, [cat] * len(frames))[1]
             seen[(e.q["id"], str(e.spawn))] = bool(
                 cat >= 0 and mask.sum((1, 2)).max() >= detector.min_pixels
+            )
+            pixels[(e.q["id"], str(e.spawn))] = (
+                [int(n) for n in mask.sum((1, 2))] if cat >= 0 else [-1] * len(frames)
             )
         return out
 
@@ -114,6 +127,18 @@ def main() -> None:
                 f" gated {shown[s].mean() * 100:4.1f}",
                 flush=True,
             )
+    if args.save:
+        np.savez_compressed(
+            args.save,
+            question=np.array([e.question for e in eps]),
+            spawn=spawn,
+            truth=truth,
+            found=hit,
+            pixels=np.array([pixels[(e.question, e.spawn)] for e in eps]),
+            visible=np.array([e.visible for e in eps]),
+            stopped=stopped,
+            **{f"scores_{k}": v for k, v in answers.items()},
+        )
     if args.json:
         rows = [
             {
