@@ -74,14 +74,15 @@ def perceive(worlds):
     return call
 
 
-def run(worlds, categories, max_actions=100, walk=0, then=None, reads=None):
+def run(worlds, categories, max_actions=100, walk=0, then=None, reads=None, wanted=None):
     """Drive one LookAgent over ``worlds`` until every episode stops or runs out.
 
     ``reads``: a list that collects, per step, which live episodes read features (the
-    navigator then needs them).
+    navigator then needs them); ``wanted``: the rooms per question, for ``then``.
     """
     ag = LookAgent(Stops(walk, reads is not None), perceive(worlds), max_actions, then)
-    ag.start(torch.zeros(len(worlds), 3, dtype=torch.long), categories=categories)
+    tokens = torch.zeros(len(worlds), 3, dtype=torch.long)
+    ag.start(tokens, categories=categories, wanted=wanted)
     ag.viewer = lambda slots: ([worlds[s] for s in slots], [None] * len(slots))
     actions = [[] for _ in worlds]
     live = list(range(len(worlds)))
@@ -175,8 +176,9 @@ def test_features_are_computed_only_where_read():
 class Searcher:
     """Stands in for the modular navigator: records what it is shown, walks twice, stops."""
 
-    def start(self, tokens, first_prev=None, categories=None, relations=None):
+    def start(self, tokens, first_prev=None, categories=None, relations=None, wanted=None):
         self.observed, self.bumps, self.acted = [], [], 0
+        self.wanted = wanted
 
     def observe(self, idx, frames, poses):
         self.observed += [int(i) for i in idx]
@@ -193,11 +195,29 @@ def test_a_search_row_hands_a_fruitless_sweep_to_the_modular_navigator_and_holds
     worlds = [World(obj=None, dist=3.0)]
     worlds[0].bumps_at = 10.0  # every forward move bumps
     then = Searcher()
-    (acts,) = run(worlds, [7], then=then)
+    wanted = np.array([[0.0, 1.0]])  # the rooms the question wants: its room lure's
+    (acts,) = run(worlds, [7], then=then, wanted=wanted)
+    assert then.wanted is wanted
     # The sweep, then the searcher's two steps and its stop, held as a look's is.
     assert acts == [TURN_LEFT] * N_HEADINGS + [FORWARD] * 2 + list(DWELL) + [STOP]
     # It mapped every frame from the sweep on, and felt only its own bumps.
     assert len(then.observed) == N_HEADINGS + 3 and then.bumps == [0, 0]
+
+
+def test_a_search_row_stays_after_a_fruitless_sweep_in_a_room_the_question_wants(monkeypatch):
+    from eqa.rollout import look
+
+    monkeypatch.setattr(look, "STAY_IN_ROOM", 0.5)
+    for here, searched in ((0.9, False), (0.2, True), (float("nan"), True)):
+        world = World(obj=None, dist=3.0)
+        world.bumps_at = 10.0
+        then = Searcher()
+        then.room_here = lambda i, v=here: v  # the floor around the stop, as a share
+        (acts,) = run([world], [7], then=then)
+        if searched:  # not in a wanted room (or no floor seen): the search goes on
+            assert acts == [TURN_LEFT] * N_HEADINGS + [FORWARD] * 2 + list(DWELL) + [STOP]
+        else:  # in a wanted room: stop where the sweep began, as a look row does
+            assert acts == [TURN_LEFT] * N_HEADINGS + [STOP] and then.acted == 0
 
 
 def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run, tmp_path):
@@ -235,6 +255,13 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
         # Only baselines that start like any agent can be wrapped without a checkpoint.
         with pytest.raises(ValueError, match="Random\\+Look"):
             w.run_house(HouseJob(hid, qs, ["T10"], ["Random+Look"]))
+        # A search row's modular navigator explores toward the question's rooms, as
+        # Modular-CNN does: it gets the floor-colour table and each question's wanted rooms.
+        job = HouseJob(hid, qs, ["T10"], ["Question-only+Search"])
+        runs, _ = w._plan(job)
+        then = w._start_agents(job, runs)["Question-only+Search"].then
+        assert then is not None and then.colours is not None
+        assert then.wanted is not None and len(then.wanted) == len(runs)
     finally:
         w.close()
     object_q = {q["id"] for qs in ds["questions"].values() for q in qs

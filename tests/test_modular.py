@@ -791,6 +791,25 @@ def test_the_room_lure_maps_the_wanted_rooms_floor_and_draws_exploration_to_it(m
     assert _first_action(agent, m) == TURN_LEFT
 
 
+def test_room_here_scores_the_floor_around_the_agent_against_the_best_its_question_allows():
+    agent = ModularAgent(TruePerception(), colours=np.zeros((16**3, 9), np.float32))
+    wanted = np.zeros((2, 9))
+    wanted[0, :2] = 0.8, 0.2  # mostly a living room, else a kitchen
+    agent.start(np.zeros((2, 4), dtype=np.int64), categories=[-1, -1], wanted=wanted)
+    for k in range(2):
+        agent.maps[k] = _Map(origin=(0.0, 0.0), heading=0)
+        agent.pose[k] = (0.0, 0.0, 0)
+    m = agent.maps[0]
+    assert np.isnan(agent.room_here(0))  # no floor mapped yet
+    m.room, m.room_n = np.zeros_like(m.free), np.zeros_like(m.free)
+    i, j = (int(v) for v in m.cell(0.3, 0.0))  # floor 0.3 m ahead: a kitchen's score, twice
+    m.room[i, j], m.room_n[i, j] = 0.4, 2.0
+    far, fj = (int(v) for v in m.cell(3.0, 0.0))  # beyond ROOM_RADIUS: not counted
+    m.room[far, fj], m.room_n[far, fj] = 8.0, 10.0
+    assert np.isclose(agent.room_here(0), 0.2 / 0.8)
+    assert np.isnan(agent.room_here(1))  # a question about no object wants no room
+
+
 def test_the_room_gate_and_boost_judge_a_target_by_the_floor_around_it(monkeypatch):
     from eqa.rollout import modular
 

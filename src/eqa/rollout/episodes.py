@@ -350,7 +350,8 @@ class RolloutWorker:
         agents = {}
         for row in job.rows:
             members = [e for e in runs if e.row == row]
-            colours, prior = self.rooms() if row in MODULAR_ROWS else (None, None)
+            search = row.endswith(SEARCH_SUFFIX)  # its modular navigator has the room lure too
+            colours, prior = self.rooms() if row in MODULAR_ROWS or search else (None, None)
             ag = (
                 ModularAgent(self.perception(row), affinity=self.affinity(), colours=colours)
                 if row in MODULAR_ROWS
@@ -359,8 +360,8 @@ class RolloutWorker:
             if base_row(row) != row:  # a look (or search) row wraps its navigator
                 seer = self.perception("Modular-CNN")
                 then = (
-                    ModularAgent(seer, affinity=self.affinity())
-                    if row.endswith(SEARCH_SUFFIX)
+                    ModularAgent(seer, affinity=self.affinity(), colours=colours)
+                    if search
                     else None
                 )
                 ag = LookAgent(ag, seer, job.max_actions, then)
@@ -381,7 +382,7 @@ class RolloutWorker:
                 programs = [e.q["program"] for e in members]
                 relations = [question_relation(p) is not None for p in programs]
                 cats = category_ids(programs)
-                if isinstance(ag, ModularAgent) and prior is not None:
+                if prior is not None:
                     wanted = wanted_rooms(programs, prior)
                     ag.start(tokens, first, categories=cats, relations=relations, wanted=wanted)
                 else:

@@ -48,6 +48,10 @@ DWELL = (TURN_LEFT, TURN_RIGHT, TURN_RIGHT, TURN_LEFT)
 APPROACH_DEPTH = 2.0
 APPROACH_STEPS = 12
 APPROACH_BUMPS = 2
+# A search row hands a fruitless sweep to its modular navigator only where the floor within
+# ROOM_RADIUS of the stop scores under this share of the best its question's rooms allow (the
+# stop is not in a room the question wants; 0: always hand over).
+STAY_IN_ROOM = 0.0
 # Measured, off: after a sweep that found nothing sure, turn back to the heading where the weak
 # target (the perception's probability at least 0.2) covered the most pixels, and dwell there.
 WEAK_RETURN = False
@@ -92,10 +96,12 @@ class LookAgent(Agent):
         self.needs_features = inner.needs_features
         self.viewer: Callable[[np.ndarray], tuple[list, list]] | None = None
 
-    def start(self, tokens, first_prev=None, categories=None, relations=None):
+    def start(self, tokens, first_prev=None, categories=None, relations=None, wanted=None):
         """Begin the episodes; ``categories``: per episode, the question's object (-1: none).
 
-        ``relations``: per episode, whether the question asks what stands beside its object.
+        ``relations``: per episode, whether the question asks what stands beside its object;
+        ``wanted``: the rooms each question wants, for ``then``'s room lure
+        (:func:`eqa.rollout.rooms.wanted_rooms`).
         """
         super().start(tokens, first_prev)
         self.inner.start(tokens, first_prev)
@@ -103,7 +109,7 @@ class LookAgent(Agent):
         if self.then is not None:
             rel = list(relations) if relations is not None else [False] * self.n
             cats = [int(c) for c in self.categories]
-            self.then.start(tokens, first_prev, categories=cats, relations=rel)
+            self.then.start(tokens, first_prev, categories=cats, relations=rel, wanted=wanted)
         self.after = np.zeros(self.n, dtype=bool)  # inner has stopped: the look acts
         self.searching = np.zeros(self.n, dtype=bool)  # handed over to ``then``
         self.taken = np.zeros(self.n, dtype=int)  # actions since the spawn
@@ -176,6 +182,9 @@ class LookAgent(Agent):
         swept = looking & (out == SWEPT)
         out[swept] = STOP
         if self.then is not None:
+            if STAY_IN_ROOM:  # stopped in a room the question wants: stay, do not search
+                here = np.array([self.then.room_here(int(i)) for i in idx])
+                swept &= ~(here >= STAY_IN_ROOM)  # NaN (no floor seen) searches
             self.searching[idx[swept]] = True
             search = self.searching[idx]
             if search.any():

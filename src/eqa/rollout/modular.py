@@ -531,6 +531,23 @@ class ModularAgent(Agent):
                 score = floor_room_scores(rgb, floor[k], self.colours, self.wanted[i])
                 self._room(m, score, depth[k], floor[k], right, x, y, hd)
 
+    def room_here(self, i: int) -> float:
+        """How much episode ``i``'s floor within ROOM_RADIUS looks like a room it wants.
+
+        The mean wanted-room score of the floor pixels mapped there, as a share of the best
+        score its question allows (1: a room of the likeliest type); NaN where no floor is
+        mapped there or the room knobs are off.
+        """
+        m, (x, y, _) = self.maps[i], self.pose[i]
+        best = float(np.max(self.wanted[i])) if self.wanted is not None else 0.0
+        if m.room is None or m.room_n is None or best <= 0:
+            return float("nan")
+        ai, aj = (int(v) for v in m.cell(x, y))
+        r = int(round(ROOM_RADIUS / CELL))
+        near = (slice(max(0, ai - r), ai + r + 1), slice(max(0, aj - r), aj + r + 1))
+        n = float(m.room_n[near].sum())
+        return float(m.room[near].sum()) / n / best if n > 0 else float("nan")
+
     def bumped(self, i: int) -> None:
         """Episode ``i``'s last forward move collided: the cell ahead is an obstacle."""
         m, (x, y, hd) = self.maps[i], self.pose[i]
