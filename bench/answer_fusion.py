@@ -10,8 +10,8 @@ Usage (from the repository root), on the files ``bench/answer_prior.py --save`` 
 
 Per file, answerer (the paper's VQA, vqa-nav) and spawn, the accuracy of the product of
 experts ``log p_answerer + lambda * log p_question-only`` for a few ``lambda`` (0: the answerer
-alone), of the two models' mean, and of the question-only model alone; then the answerer's and
-the question-only model's accuracy per question type. A fusion that lifts walking forward as
+alone), of the two models' mean, and of the question-only model alone; then the paper VQA's
+and the question-only model's accuracy per question type. A fusion that lifts walking forward as
 much as the navigator says nothing for navigation: compare the files' rows.
 """
 

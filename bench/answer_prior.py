@@ -12,9 +12,10 @@ answerer (the paper's VQA, ``--nav-vqa`` when given, the question-only model) on
 that found the object and on those that did not, and the accuracy when the episodes that did
 not find it answer with the question-only model (the gate). ``--row`` may also be a learned
 row (``LSTM+Q-PPO+Look``: its shipped navigator), which has no map: only the second gate, the
-perception network's detections in the 5 answer frames, applies to it. ``--save`` keeps, per
-episode, every answerer's scores and the detector's target pixels in each answer frame, so that
-other gates can be scored without new rollouts. One process, one core.
+perception network's detections in the 5 answer frames, applies to it (its "found" columns
+read 0% and nan). ``--save`` keeps, per episode, every answerer's scores and the detector's
+target pixels in each answer frame (-1 for a question about no object), so that other gates can
+be scored without new rollouts (``bench/answer_fusion.py``). One process, one core.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ def main() -> None:
     w = worker(args)
     if args.row in LEARNED:  # the same worker, with the row's shipped navigator
         nav = {args.row: str(Path(args.ckpt) / LEARNED[args.row])}
+        w.close()
         w = RolloutWorker(args.data, w.cnn_ckpt, str(Path(args.ckpt) / "vqa.pt"), nav)
     ds = w.dataset
     dim = Encoder.feature_dim(w.size)

@@ -208,16 +208,18 @@ def test_a_search_row_stays_after_a_fruitless_sweep_in_a_room_the_question_wants
     from eqa.rollout import look
 
     monkeypatch.setattr(look, "STAY_IN_ROOM", 0.5)
-    for here, searched in ((0.9, False), (0.2, True), (float("nan"), True)):
-        world = World(obj=None, dist=3.0)
-        world.bumps_at = 10.0
-        then = Searcher()
-        then.room_here = lambda i, v=here: v  # the floor around the stop, as a share
-        (acts,) = run([world], [7], then=then)
-        if searched:  # not in a wanted room (or no floor seen): the search goes on
-            assert acts == [TURN_LEFT] * N_HEADINGS + [FORWARD] * 2 + list(DWELL) + [STOP]
-        else:  # in a wanted room: stop where the sweep began, as a look row does
-            assert acts == [TURN_LEFT] * N_HEADINGS + [STOP] and then.acted == 0
+    # Per episode (slot), the floor around its stop as a share of the best: 0.5 and 0.9 stay
+    # (in a wanted room), 0.2 and NaN (no floor seen) search.
+    here = [0.2, 0.9, float("nan"), 0.5]
+    worlds = [World(obj=None, dist=3.0) for _ in here]
+    for w in worlds:
+        w.bumps_at = 10.0
+    then = Searcher()
+    then.room_here = lambda i: here[i]
+    acts = run(worlds, [7] * len(here), then=then)
+    searched = [TURN_LEFT] * N_HEADINGS + [FORWARD] * 2 + list(DWELL) + [STOP]
+    stayed = [TURN_LEFT] * N_HEADINGS + [STOP]  # where the sweep began, as a look row stops
+    assert acts == [searched, stayed, searched, stayed]
 
 
 def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run, tmp_path):
@@ -259,6 +261,7 @@ def test_a_look_row_runs_in_the_table_and_starts_as_its_navigator(tiny, tiny_run
         # Modular-CNN does: it gets the floor-colour table and each question's wanted rooms.
         job = HouseJob(hid, qs, ["T10"], ["Question-only+Search"])
         runs, _ = w._plan(job)
+        assert runs
         then = w._start_agents(job, runs)["Question-only+Search"].then
         assert then is not None and then.colours is not None
         assert then.wanted is not None and len(then.wanted) == len(runs)

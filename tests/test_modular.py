@@ -802,12 +802,16 @@ def test_room_here_scores_the_floor_around_the_agent_against_the_best_its_questi
     m = agent.maps[0]
     assert np.isnan(agent.room_here(0))  # no floor mapped yet
     m.room, m.room_n = np.zeros_like(m.free), np.zeros_like(m.free)
-    i, j = (int(v) for v in m.cell(0.3, 0.0))  # floor 0.3 m ahead: a kitchen's score, twice
+    i, j = (int(v) for v in m.cell(0.0, 0.95))  # floor within ROOM_RADIUS: a kitchen's, twice
     m.room[i, j], m.room_n[i, j] = 0.4, 2.0
-    far, fj = (int(v) for v in m.cell(3.0, 0.0))  # beyond ROOM_RADIUS: not counted
+    far, fj = (int(v) for v in m.cell(0.0, 1.25))  # beyond ROOM_RADIUS (1 m): not counted
     m.room[far, fj], m.room_n[far, fj] = 8.0, 10.0
     assert np.isclose(agent.room_here(0), 0.2 / 0.8)
-    assert np.isnan(agent.room_here(1))  # a question about no object wants no room
+    agent.pose[0] = (40.0, 0.0, 0)  # off the map (it spans 64 m around the spawn): no floor
+    assert np.isnan(agent.room_here(0))
+    m1 = agent.maps[1]  # the same floor, for a question about no object: it wants no room
+    m1.room, m1.room_n = m.room.copy(), m.room_n.copy()
+    assert np.isnan(agent.room_here(1))
 
 
 def test_the_room_gate_and_boost_judge_a_target_by_the_floor_around_it(monkeypatch):

@@ -183,8 +183,9 @@ class LookAgent(Agent):
         out[swept] = STOP
         if self.then is not None:
             if STAY_IN_ROOM:  # stopped in a room the question wants: stay, do not search
-                here = np.array([self.then.room_here(int(i)) for i in idx])
-                swept &= ~(here >= STAY_IN_ROOM)  # NaN (no floor seen) searches
+                for k in np.flatnonzero(swept):
+                    # NaN (no floor seen) searches
+                    swept[k] = not self.then.room_here(int(idx[k])) >= STAY_IN_ROOM
             self.searching[idx[swept]] = True
             search = self.searching[idx]
             if search.any():

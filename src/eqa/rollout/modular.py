@@ -543,6 +543,8 @@ class ModularAgent(Agent):
         if m.room is None or m.room_n is None or best <= 0:
             return float("nan")
         ai, aj = (int(v) for v in m.cell(x, y))
+        if not m.inside(ai, aj):
+            return float("nan")
         r = int(round(ROOM_RADIUS / CELL))
         near = (slice(max(0, ai - r), ai + r + 1), slice(max(0, aj - r), aj + r + 1))
         n = float(m.room_n[near].sum())
