@@ -44,6 +44,7 @@ def main() -> None:
         truth, spawn = d["truth"], d["spawn"]
         kind = np.array([types[q] for q in d["question"]])
         blind = softmax(d["scores_blind"])
+        alone = blind.argmax(1) == truth  # the question-only model right
         print(path, f"({len(truth)} episodes)")
         for name in ("vqa", "vqa-nav"):
             if f"scores_{name}" not in d:
@@ -57,18 +58,16 @@ def main() -> None:
                     right = fused.argmax(1) == truth
                     cells.append(f"lambda {lam:g} {100 * right[s].mean():4.1f}")
                 mean = (own + blind).argmax(1) == truth
-                alone = blind.argmax(1) == truth
                 cells += [f"mean {100 * mean[s].mean():4.1f}",
                           f"question-only {100 * alone[s].mean():4.1f}"]  # fmt: skip
                 print(f"  {name:7s} {sp}  " + "  ".join(cells))
-        own = softmax(d["scores_vqa"]).argmax(1) == truth
-        alone = blind.argmax(1) == truth
+        paper = d["scores_vqa"].argmax(1) == truth  # softmax keeps the argmax
         for sp in ("T10", "T30", "T50"):
             s = spawn == sp
             per = []
             for t in sorted(set(kind)):
                 k = s & (kind == t)
-                per.append(f"{t} {100 * own[k].mean():.1f} / {100 * alone[k].mean():.1f}")
+                per.append(f"{t} {100 * paper[k].mean():.1f} / {100 * alone[k].mean():.1f}")
             print(f"  by type, paper VQA / question-only, {sp}: " + "; ".join(per))
 
 

@@ -33,7 +33,7 @@ from eqa.models.checkpoint import load_answerer
 from eqa.models.cnn import Encoder
 from eqa.models.vqa import predict_answers
 from eqa.rollout import modular
-from eqa.rollout.episodes import VISIBLE_SHARE, HouseJob, RolloutWorker
+from eqa.rollout.episodes import VISIBLE_SHARE, HouseJob
 from eqa.sim.agent import N_HEADINGS
 from eqa.train.vqa_nav import stack_episodes
 from modular_common import parser, patch, val_houses, worker
@@ -47,11 +47,8 @@ def main() -> None:
     ap.add_argument("--save", help="write scores and detections per episode to this .npz")
     args = ap.parse_args()
     patch(json.loads(args.set))
-    w = worker(args)
-    if args.row in LEARNED:  # the same worker, with the row's shipped navigator
-        nav = {args.row: str(Path(args.ckpt) / LEARNED[args.row])}
-        w.close()
-        w = RolloutWorker(args.data, w.cnn_ckpt, str(Path(args.ckpt) / "vqa.pt"), nav)
+    learned = {args.row: str(Path(args.ckpt) / LEARNED[args.row])} if args.row in LEARNED else {}
+    w = worker(args, learned)  # a learned row: its shipped navigator
     ds = w.dataset
     dim = Encoder.feature_dim(w.size)
     ckpt = Path(args.ckpt)
@@ -61,8 +58,7 @@ def main() -> None:
     found: dict[tuple[str, str], bool] = {}
     answer = w._answer
 
-    seen: dict[tuple[str, str], bool] = {}
-    pixels: dict[tuple[str, str], list[int]] = {}
+    pixels: dict[tuple[str, str], list[int]] = {}  # per answer frame; -1: no object asked
     detector = w.perception("Modular-CNN")
 
     def spy(runs, agents, *rest):
@@ -79,9 +75,6 @@ def main() -> None:
                 for x, y, h in ep.answer_poses
             ]
             mask = detector(frames, [cat] * len(frames))[1]
-            seen[(e.q["id"], str(e.spawn))] = bool(
-                cat >= 0 and mask.sum((1, 2)).max() >= detector.min_pixels
-            )
             pixels[(e.q["id"], str(e.spawn))] = (
                 [int(n) for n in mask.sum((1, 2))] if cat >= 0 else [-1] * len(frames)
             )
@@ -106,7 +99,8 @@ def main() -> None:
     truth = np.array([e.answer for e in eps])
     right = {k: v.argmax(1) == truth for k, v in answers.items()}
     hit = np.array([found[(e.question, e.spawn)] for e in eps])
-    look = np.array([seen[(e.question, e.spawn)] for e in eps])
+    counts = np.array([pixels[(e.question, e.spawn)] for e in eps])
+    look = counts.max(1) >= detector.min_pixels  # detected in some answer frame
     stopped = np.array([e.stopped for e in eps])
     vis = np.array([e.visible >= VISIBLE_SHARE if np.isfinite(e.visible) else False for e in eps])
     spawn = np.array([e.spawn for e in eps])
@@ -136,7 +130,7 @@ def main() -> None:
             spawn=spawn,
             truth=truth,
             found=hit,
-            pixels=np.array([pixels[(e.question, e.spawn)] for e in eps]),
+            pixels=counts,
             visible=np.array([e.visible for e in eps]),
             stopped=stopped,
             **{f"scores_{k}": v for k, v in answers.items()},

@@ -57,11 +57,14 @@ def patch(settings: dict) -> dict:
     return before
 
 
-def worker(args: argparse.Namespace) -> RolloutWorker:
-    """One rollout worker on ``args.data`` with ``args.ckpt``'s networks, on one core."""
+def worker(args: argparse.Namespace, navigators: dict[str, str] | None = None) -> RolloutWorker:
+    """One rollout worker on ``args.data`` with ``args.ckpt``'s networks, on one core.
+
+    ``navigators``: checkpoints by row, for learned rows (none by default).
+    """
     torch.set_num_threads(1)  # one core each: two runs side by side do not fight over both
     ckpt = Path(args.ckpt)
-    return RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), {})
+    return RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), navigators or {})
 
 
 def patched_worker(args: argparse.Namespace) -> RolloutWorker:
