@@ -206,6 +206,64 @@ def test_vqa_nav_learns_from_the_modular_navigators_frames(tiny, tiny_run, tmp_p
     assert list(ck["config"]["vqa_nav"]["navigators"]) == ["Modular-True", "Forward-only"]
 
 
+def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkeypatch):
+    from contextlib import contextmanager
+
+    import eqa.rollout.episodes
+    from eqa.train.common import make_config
+    from eqa.train.vqa_nav import EPISODES, EpisodeStore, VQANavConfig, train_vqa_nav
+
+    cfg = make_config(VQANavConfig, "tiny", "vqa-nav", navigators=("Modular-True", "Forward-only"))
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    for run in (whole, cut):
+        shutil.copytree(tiny_run, run)
+    rolled: list[str] = []
+    real = eqa.rollout.episodes.RolloutWorker.run_house
+
+    def counted(self, job):
+        rolled.append(job.house)
+        return real(self, job)
+
+    monkeypatch.setattr(eqa.rollout.episodes.RolloutWorker, "run_house", counted)
+    m_whole = train_vqa_nav(cfg, tiny, whole, workers=1)
+    jobs = len(rolled)
+    assert jobs >= 3 and not (whole / EPISODES).exists()  # removed once vqa-nav.pt is written
+
+    @contextmanager
+    def stop_after_two(description, total):
+        seen = []
+
+        def adv(k=1):
+            seen.append(k)
+            if description.startswith("navigators") and len(seen) == 2:
+                raise KeyboardInterrupt
+
+        yield adv
+
+    rolled.clear()
+    with pytest.raises(KeyboardInterrupt):
+        train_vqa_nav(cfg, tiny, cut, workers=1, progress=stop_after_two)
+    assert len(rolled) == 2 and not (cut / "vqa-nav.pt").exists()
+    assert len(list((cut / EPISODES).glob("*.npz"))) == 2
+    rolled.clear()
+    m_cut = train_vqa_nav(cfg, tiny, cut, workers=1)
+    assert len(rolled) == jobs - 2  # the two kept houses are read back, not rolled out again
+    # ... and the answerer is the one an uninterrupted run makes, to the last bit.
+    a, b = (
+        load_checkpoint(whole / "vqa-nav.pt")["model"],
+        load_checkpoint(cut / "vqa-nav.pt")["model"],
+    )
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert {k: v for k, v in m_cut.items() if "seconds" not in k} == {
+        k: v for k, v in m_whole.items() if "seconds" not in k
+    }
+    # Episodes of other checkpoints or questions are not reused: a new key empties the store.
+    store = EpisodeStore(tmp_path / "store", "key-a")
+    (store.folder / "train-h.npz").write_bytes(b"old")
+    EpisodeStore(tmp_path / "store", "key-b")
+    assert not (tmp_path / "store" / "train-h.npz").exists()
+
+
 def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path, monkeypatch):
     out = tmp_path / "results"
     args = ["reproduce", "--preset", "tiny", "--data", str(tiny), "--out", str(out), "--json"]
