@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from eqa.cli.main import app
 from eqa.evaluate.nav import METRICS, SPAWNS
-from eqa.models.checkpoint import load_checkpoint
+from eqa.models.checkpoint import load_checkpoint, save_checkpoint
 from eqa.models.nav import MODELS
 
 runner = CliRunner()
@@ -210,8 +210,9 @@ def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkey
     from contextlib import contextmanager
 
     import eqa.rollout.episodes
+    from eqa.fileio import JobStore
     from eqa.train.common import make_config
-    from eqa.train.vqa_nav import EPISODES, EpisodeStore, VQANavConfig, train_vqa_nav
+    from eqa.train.vqa_nav import EPISODES, VQANavConfig, train_vqa_nav
 
     cfg = make_config(VQANavConfig, "tiny", "vqa-nav", navigators=("Modular-True", "Forward-only"))
     whole, cut = tmp_path / "whole", tmp_path / "cut"
@@ -244,7 +245,7 @@ def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkey
     with pytest.raises(KeyboardInterrupt):
         train_vqa_nav(cfg, tiny, cut, workers=1, progress=stop_after_two)
     assert len(rolled) == 2 and not (cut / "vqa-nav.pt").exists()
-    assert len(list((cut / EPISODES).glob("*.npz"))) == 2
+    assert len(list((cut / EPISODES).glob("*.pkl"))) == 2
     rolled.clear()
     m_cut = train_vqa_nav(cfg, tiny, cut, workers=1)
     assert len(rolled) == jobs - 2  # the two kept houses are read back, not rolled out again
@@ -257,11 +258,64 @@ def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkey
     assert {k: v for k, v in m_cut.items() if "seconds" not in k} == {
         k: v for k, v in m_whole.items() if "seconds" not in k
     }
-    # Episodes of other checkpoints or questions are not reused: a new key empties the store.
-    store = EpisodeStore(tmp_path / "store", "key-a")
-    (store.folder / "train-h.npz").write_bytes(b"old")
-    EpisodeStore(tmp_path / "store", "key-b")
-    assert not (tmp_path / "store" / "train-h.npz").exists()
+    # Results of other inputs are not reused: a new key empties the store; another job's
+    # description under the same name is not read back.
+    store = JobStore(tmp_path / "store", "key-a")
+    store.put("train-h", ("h", ["q1"]), 1)
+    assert store.get("train-h", ("h", ["q1"])) == 1 and store.get("train-h", ("h", ["q2"])) is None
+    assert JobStore(tmp_path / "store", "key-b").get("train-h", ("h", ["q1"])) is None
+
+
+def test_the_table_resumes_from_the_houses_it_finished(tiny, tiny_run, tmp_path, monkeypatch):
+    from contextlib import contextmanager
+
+    import eqa.rollout.episodes
+    from eqa.evaluate.nav import TABLE_EPISODES, eval_nav
+
+    rows = ["Modular-True", "Forward-only", "Random", "ShortestPath+VQA"]
+    rolled: list[str] = []
+    real = eqa.rollout.episodes.RolloutWorker.run_house
+
+    def counted(self, job):
+        rolled.append(job.house)
+        return real(self, job)
+
+    monkeypatch.setattr(eqa.rollout.episodes.RolloutWorker, "run_house", counted)
+    whole = eval_nav(tiny, tiny_run, "test", rows=rows, workers=1)
+    houses = len(rolled)
+    assert houses >= 2 and whole["houses_resumed"] == 0
+
+    @contextmanager
+    def stop_after_one(description, total):
+        yield lambda k=1: (_ for _ in ()).throw(KeyboardInterrupt)
+
+    out = tmp_path / "table"
+    rolled.clear()
+    with pytest.raises(KeyboardInterrupt):
+        eval_nav(tiny, tiny_run, "test", rows=rows, workers=1, progress=stop_after_one,
+                 resume_dir=out)  # fmt: skip
+    assert len(rolled) == 1 and len(list((out / TABLE_EPISODES).glob("*.pkl"))) == 1
+    rolled.clear()
+    again = eval_nav(tiny, tiny_run, "test", rows=rows, workers=1, resume_dir=out)
+    assert len(rolled) == houses - 1 and again["houses_resumed"] == 1
+    assert again["rows"] == whole["rows"]  # every cell, to the last digit
+    assert not (out / TABLE_EPISODES).exists()  # removed once the table is made
+    # A store left by a run of other checkpoints is not read back: the answerer's weights
+    # nudged, the same file name, and every house runs again.
+    with pytest.raises(KeyboardInterrupt):
+        eval_nav(tiny, tiny_run, "test", rows=rows, workers=1, progress=stop_after_one,
+                 resume_dir=out)  # fmt: skip
+    other = tmp_path / "other-run"
+    shutil.copytree(tiny_run, other)
+    ck = load_checkpoint(other / "vqa.pt")
+    first = next(iter(ck["model"]))
+    ck["model"][first] = ck["model"][first] + 0.01
+    save_checkpoint(other / "vqa.pt", **ck)
+    rolled.clear()
+    assert (
+        eval_nav(tiny, other, "test", rows=rows, workers=1, resume_dir=out)["houses_resumed"] == 0
+    )
+    assert len(rolled) == houses
 
 
 def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path, monkeypatch):

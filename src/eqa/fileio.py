@@ -124,3 +124,61 @@ def locked(arg: str, what: str) -> Callable:
         return wrapper
 
     return decorate
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """SHA-256 of a file's bytes (what a stored result was computed from)."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+class JobStore:
+    """Finished jobs' results, one file each, so that long work resumes where it stopped.
+
+    ``key`` names everything the results depend on (the inputs' digests, the config); a folder
+    holding another key's results is emptied when opened. Each result is stored with a ``tag``
+    (the job's own description, such as its house and questions) and read back only for the
+    same tag. Files are written under a temporary name and renamed, so a kill mid-write leaves
+    no half result. The results are pickles: read only folders this program wrote.
+    """
+
+    def __init__(self, folder: str | os.PathLike, key: str):
+        """Open (or start) the store in ``folder`` for work of ``key``."""
+        import json
+        import shutil
+
+        self.folder = Path(folder)
+        key_file = self.folder / "key.json"
+        if self.folder.exists() and (
+            not key_file.exists() or json.loads(key_file.read_text()).get("key") != key
+        ):
+            shutil.rmtree(self.folder)  # results of other inputs or another config
+        if not key_file.exists():
+            atomic_write_text(key_file, json.dumps({"key": key}))
+
+    def _path(self, name: str) -> Path:
+        return self.folder / f"{name}.pkl"
+
+    def get(self, name: str, tag):
+        """The result stored under ``name`` for ``tag``, or None."""
+        import pickle
+
+        path = self._path(name)
+        if not path.exists():
+            return None
+        with open(path, "rb") as f:
+            saved_tag, value = pickle.load(f)
+        return value if saved_tag == tag else None
+
+    def put(self, name: str, tag, value) -> None:
+        """Keep ``value``, the result of the job ``tag``, under ``name``."""
+        import pickle
+
+        atomic_write_bytes(self._path(name), pickle.dumps((tag, value), protocol=5))
+
+    def remove(self) -> None:
+        """Delete the store (the work it resumes is finished)."""
+        import shutil
+
+        shutil.rmtree(self.folder, ignore_errors=True)

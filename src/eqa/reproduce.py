@@ -42,7 +42,7 @@ def reproduce(
     """Run (or resume) the whole pipeline for a training preset; returns the table's result."""
     from eqa.data.build import build_dataset
     from eqa.data.config import load_config
-    from eqa.evaluate.nav import eval_nav, write_results
+    from eqa.evaluate.nav import TABLE_EPISODES, eval_nav, write_results
     from eqa.train.cnn import CNNConfig, train_cnn
     from eqa.train.common import make_config
     from eqa.train.dagger import DaggerConfig, train_dagger
@@ -120,10 +120,12 @@ def reproduce(
     result: dict[str, Any] = {}
 
     def table() -> None:
-        result.update(eval_nav(data, run, "test", seed=seed, progress=bar))
+        result.update(eval_nav(data, run, "test", seed=seed, progress=bar, resume_dir=out))
         write_results(result, out)
 
-    stage("table", False, table, resumes=False)
+    # The table is made again on every call; it adds to its time only where the last call was
+    # cut off in it (its finished houses wait in OUT/.table_episodes).
+    stage("table", False, table, resumes=(out / TABLE_EPISODES).exists())
     result["stage_seconds"] = timings
     result["total_seconds"] = round(sum(timings.values()), 1)
     log(f"all stages: {result['total_seconds'] / 3600:.2f} hours of work ({STAGE_SECONDS})")

@@ -95,7 +95,11 @@ def nav(
     row: list[str] = choice([], "--row", NAV_ROWS, "Only these rows (repeatable)."),
     workers: int | None = typer.Option(None, "--workers", min=1, help="Processes (one per core)."),
     out: Path | None = typer.Option(
-        None, "--out", callback=out_folder, help="Also write table.md and table.json here."
+        None,
+        "--out",
+        callback=out_folder,
+        help="Also write table.md and table.json here; an interrupted run resumes from the"
+        " houses it finished (kept here in .table_episodes/ until the table is written).",
     ),
     nav_answerer: bool = typer.Option(
         False,
@@ -116,7 +120,7 @@ def nav(
     try:
         result = eval_nav(
             data, ckpt, split, max_questions, row or None, workers, progress=progress_bar,
-            nav_answerer=nav_answerer,
+            nav_answerer=nav_answerer, resume_dir=out,
         )  # fmt: skip
     except user_errors() as e:
         raise fail(str(e)) from None

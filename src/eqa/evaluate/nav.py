@@ -31,10 +31,16 @@ and ``human_accuracy`` (the people's own answers, beside the VQA's ``accuracy`` 
 
 A question whose expert path is shorter than k has no T-k episode: it is left out of that
 column and counted in ``spawns_skipped``.
+
+Given a folder to resume in (``eqa eval nav --out``, ``eqa reproduce``), every house's episodes
+are kept in its ``.table_episodes/`` as they end (:class:`~eqa.fileio.JobStore`, keyed by the
+dataset, the checkpoints' bytes, the split and the rows), so an interrupted table starts again
+from the houses it had not finished; the folder is removed once the table is made.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from pathlib import Path
@@ -44,7 +50,7 @@ import numpy as np
 
 from eqa.data.demos import Demonstration, read_demonstrations
 from eqa.data.format import load_dataset, target_margin
-from eqa.fileio import atomic_write_text
+from eqa.fileio import JobStore, atomic_write_text, file_digest
 from eqa.metrics import bootstrap_ci
 from eqa.models.checkpoint import (
     SHIPPED,
@@ -84,6 +90,7 @@ PAIRED_BASELINES = ("Forward-only", QUESTION_ONLY)  # rows compared question by 
 PAIRED_METRICS = ("accuracy", "d_T")
 HUMAN_DB = "demos.sqlite"
 NAV_ANSWERER = "vqa-nav.pt"  # answers for the navigating rows with --nav-answerer
+TABLE_EPISODES = ".table_episodes"  # in a resume folder: finished houses' episodes
 BLIND = "blind.pt"  # the Question-only row's answerer
 
 # The paper's Table 1 (Das et al. 2018), T-10 / T-30 / T-50; None where it has no entry.
@@ -266,8 +273,12 @@ def eval_nav(
     progress=None,
     keep_episodes: bool = False,
     nav_answerer: bool = False,
+    resume_dir=None,
 ) -> dict[str, Any]:
     """The navigation table for ``split``; see the module docstring.
+
+    ``resume_dir``: keep each finished house's episodes in ``resume_dir/.table_episodes`` and
+    take those already there (an interrupted run's) instead of running them again.
 
     ``keep_episodes`` adds the :class:`Episode` objects under ``"episodes"`` (not JSON).
     ``nav_answerer``: every row but ShortestPath+VQA answers with ``ckpt_dir/vqa-nav.pt`` (the
@@ -355,6 +366,7 @@ def eval_nav(
             jobs.append(job)
     episodes: list[Episode] = []
     counters = {"rendered": 0, "steps": 0}
+    fresh_steps = 0  # the steps run by this call (not read back), for the throughput
     skipped = dict.fromkeys(SPAWNS, 0)
     t0 = time.perf_counter()
     worker = {
@@ -372,9 +384,39 @@ def eval_nav(
             "but ShortestPath+VQA, which answers with the paper's vqa.pt"
         )
     n_workers = workers or default_workers()
+    store = None
+    if resume_dir is not None:
+        files = [worker["cnn_ckpt"], worker["vqa_ckpt"], *worker["navigators"].values()]
+        files += [f for f in (worker["nav_vqa_ckpt"], worker["blind_ckpt"]) if f is not None]
+        if perception.exists():
+            files.append(perception)
+        spec = {
+            "dataset": dataset["fingerprint"],
+            "split": split,
+            "checkpoints": {str(f): file_digest(f) for f in files},
+            "nav_answerer": nav_answerer,
+        }
+        key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
+        store = JobStore(Path(resume_dir) / TABLE_EPISODES, key)
+    # HumanNav's replays are not kept: the demonstrations may change between runs.
+    names = [f"{k:04d}-{job.house}" for k, job in enumerate(jobs)]
+    stored = [
+        store.get(names[k], job) if store is not None and k not in human else None
+        for k, job in enumerate(jobs)
+    ]
+    todo = [job for job, got in zip(jobs, stored, strict=True) if got is None]
+    fresh_episodes = 0
     with (progress or silent)("navigation episodes", len(qids)) as adv:
-        results = imap(RolloutWorker.run_house, jobs, n_workers, RolloutWorker, **worker)
-        for k, (eps, c) in enumerate(results):
+        results = imap(RolloutWorker.run_house, todo, n_workers, RolloutWorker, **worker)
+        for k, got in enumerate(stored):
+            if got is None:
+                eps, c = next(results)
+                fresh_episodes += len(eps)
+                fresh_steps += c["steps"]
+                if store is not None and k not in human:
+                    store.put(names[k], jobs[k], (eps, c))
+            else:
+                eps, c = got
             if k in human:
                 for e in eps:
                     d = human[k].get((e.question, e.spawn))
@@ -388,6 +430,7 @@ def eval_nav(
             for sp, n in c["skipped"].items():
                 skipped[sp] += n
             adv(len({e.question for e in eps}))
+        results.close()  # every job is in: the workers go
     seconds = time.perf_counter() - t0
     out = aggregate(episodes, types)
     truth = {q["id"]: q["answer"] for qs in dataset["questions"].values() for q in qs}
@@ -433,14 +476,17 @@ def eval_nav(
         notes=notes,
         seconds=round(seconds, 1),
         throughput={
-            "episodes_per_s": round(len(episodes) / seconds, 2),
-            "steps_per_s": round(counters["steps"] / seconds, 1),
+            "episodes_per_s": round(fresh_episodes / seconds, 2),
+            "steps_per_s": round(fresh_steps / seconds, 1),
             "frames_rendered": counters["rendered"],
         },
+        houses_resumed=sum(got is not None for got in stored),
         paper={r: {k: list(v) for k, v in p.items()} for r, p in PAPER.items()},
     )
     if keep_episodes:
         out["episodes"] = episodes
+    if store is not None:
+        store.remove()  # the table is made: its episodes are not needed again
     return out
 
 

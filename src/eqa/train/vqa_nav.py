@@ -11,15 +11,14 @@ where they went. The default table keeps the paper's protocol (one VQA for every
 
 The run folder holds ``vqa-nav_last.pt`` (resumable) and ``vqa-nav.pt``. The rollouts, most of
 the stage's time, resume too: each house's episodes are kept in ``vqa-nav_episodes/`` as soon
-as they are rolled out (:class:`EpisodeStore`), and that folder is removed once ``vqa-nav.pt``
-is written.
+as they are rolled out (:class:`~eqa.fileio.JobStore`), and that folder is removed once
+``vqa-nav.pt`` is written.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +30,7 @@ import torch.nn.functional as F
 
 from eqa.data.cache import question_features
 from eqa.data.format import DatasetRecord, load_dataset, question_table
-from eqa.fileio import atomic_path, atomic_write_text, locked
+from eqa.fileio import JobStore, file_digest, locked
 from eqa.metrics import answer_metrics, ranks
 from eqa.models.checkpoint import load_answerer, save_checkpoint
 from eqa.models.vqa import predict_answers
@@ -81,51 +80,6 @@ def rollout_jobs(dataset: DatasetRecord, split: str, n: int, rows: list[str], rn
     return [HouseJob(h, ids, list(SPAWNS), rows, record=True) for h, ids in by_house.items()]
 
 
-class EpisodeStore:
-    """Each rolled-out house's episode stacks, one ``.npz`` per split and house.
-
-    An interrupted rollout resumes where it stopped. ``key`` names everything the episodes
-    depend on (:func:`rollout_key`); a folder holding another key's episodes is emptied first.
-    Each file also names its job's questions and rows, and is written to a temporary name and
-    renamed, so a kill mid-write leaves no half file.
-    """
-
-    def __init__(self, folder: Path, key: str):
-        """Open (or start) the store in ``folder`` for rollouts of ``key``."""
-        self.folder = Path(folder)
-        key_file = self.folder / "key.json"
-        if self.folder.exists() and (
-            not key_file.exists() or json.loads(key_file.read_text()).get("key") != key
-        ):
-            shutil.rmtree(self.folder)  # episodes of other checkpoints, questions or config
-        self.folder.mkdir(parents=True, exist_ok=True)
-        if not key_file.exists():
-            atomic_write_text(key_file, json.dumps({"key": key}))
-
-    def _path(self, split: str, job: HouseJob) -> Path:
-        return self.folder / f"{split}-{job.house}.npz"
-
-    @staticmethod
-    def _names(job: HouseJob) -> np.ndarray:
-        return np.array([*job.questions, "|", *job.rows])
-
-    def get(self, split: str, job: HouseJob) -> dict | None:
-        """The stacks saved for ``job``, or None where it has not been rolled out."""
-        path = self._path(split, job)
-        if not path.exists():
-            return None
-        with np.load(path) as z:
-            if not np.array_equal(z["names"], self._names(job)):
-                return None
-            return {k: torch.from_numpy(z[k]) for k in ("tokens", "answers", "frames")}
-
-    def put(self, split: str, job: HouseJob, stacks: dict) -> None:
-        """Keep ``job``'s stacks (:func:`stack_episodes` of its episodes)."""
-        with atomic_path(self._path(split, job)) as tmp, open(tmp, "wb") as f:
-            arrays = {k: v.numpy() for k, v in stacks.items()}
-            np.savez(f, names=self._names(job), **arrays)
-
-
 def rollout_key(dataset: DatasetRecord, encoder: str, cfg: VQANavConfig, files: list) -> str:
     """A hash of what the rollouts depend on.
 
@@ -135,7 +89,7 @@ def rollout_key(dataset: DatasetRecord, encoder: str, cfg: VQANavConfig, files: 
     spec = {
         "dataset": dataset["fingerprint"],
         "encoder": encoder,
-        "checkpoints": [hashlib.sha256(Path(f).read_bytes()).hexdigest() for f in files],
+        "checkpoints": [file_digest(f) for f in files],
         "questions": cfg.questions,
         "val_questions": cfg.val_questions,
         "navigators": list(cfg.navigators),
@@ -145,27 +99,29 @@ def rollout_key(dataset: DatasetRecord, encoder: str, cfg: VQANavConfig, files: 
 
 
 def episode_stacks(
-    pool: WorkerPool, jobs: list, store: EpisodeStore | None = None, split: str = "", adv=None
+    pool: WorkerPool, jobs: list, store: JobStore | None = None, split: str = "", adv=None
 ) -> dict:
     """Tokens, answers and answer frames (N, 5, D) of every episode of ``jobs``, in job order.
 
     With a ``store``, jobs it holds are read from it and the others are kept in it as they end;
     ``adv(1)`` is called once per job.
     """
-    parts = [store.get(split, j) if store is not None else None for j in jobs]
+    parts = [store.get(f"{split}-{j.house}", j) if store is not None else None for j in jobs]
     todo = [j for j, p in zip(jobs, parts, strict=True) if p is None]
     done = pool.imap(RolloutWorker.run_house, todo)
-    for i, job in enumerate(jobs):
-        if parts[i] is None:
+    got: list[dict] = []
+    for job, part in zip(jobs, parts, strict=True):
+        if part is None:
             eps, _ = next(done)
-            parts[i] = stack_episodes(eps)
+            part = stack_episodes(eps)
             if store is not None:
-                store.put(split, job, parts[i])
+                store.put(f"{split}-{job.house}", job, part)
+        got.append(part)
         if adv is not None:
             adv(1)
-    if not parts:
+    if not got:
         raise ValueError("no navigation episodes to learn from; the split has no questions")
-    stacks = {k: torch.cat([p[k] for p in parts]) for k in ("tokens", "answers", "frames")}
+    stacks = {k: torch.cat([p[k] for p in got]) for k in ("tokens", "answers", "frames")}
     stacks["frames"] = stacks["frames"].float()
     return stacks
 
@@ -223,7 +179,7 @@ def train_vqa_nav(
     train_jobs = rollout_jobs(dataset, "train", cfg.questions, rows, rng)
     val_jobs = rollout_jobs(dataset, "val", cfg.val_questions, rows, rng)
     key = rollout_key(dataset, enc_key, cfg, sorted(set(files)))
-    store = EpisodeStore(run_dir / EPISODES, key)
+    store = JobStore(run_dir / EPISODES, key)
     bar = progress or silent
     with run_pool(run_dir, data_dir, navs, workers=workers) as pool:
         with bar("navigators' episodes (houses)", len(train_jobs) + len(val_jobs)) as adv:
@@ -300,6 +256,6 @@ def train_vqa_nav(
         config={**vqa_ck["config"], "vqa_nav": cfg.__dict__}, dataset=dataset["fingerprint"],
         encoder=enc_key, feature_dim=int(feats.shape[-1]), metrics=metrics,
     )  # fmt: skip
-    shutil.rmtree(store.folder)  # vqa-nav.pt is written: the episodes are not needed again
+    store.remove()  # vqa-nav.pt is written: the episodes are not needed again
     log.close()
     return metrics
