@@ -10,7 +10,8 @@ results folder holds ``data/`` (unless ``--data`` points elsewhere), ``run/`` (c
 TensorBoard logs), ``configs.json`` (every stage's config), ``stage_seconds.json`` (each
 stage's seconds, summed over every invocation that worked on it, so a run resumed after an
 interruption still totals its cost from nothing; ``table.json`` repeats them with
-``total_seconds``) and ``table.md`` / ``table.json``.
+``total_seconds``) and ``table.md`` / ``table.json``. The table is made on every call; one cut
+off part-way resumes from the houses it finished (``.table_episodes/``).
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def reproduce(
             return
         log(f"stage {name}: running")
         t0 = time.perf_counter()
-        before = timings.get(name, 0.0) if resumes else 0.0  # the table starts over
+        before = timings.get(name, 0.0) if resumes else 0.0  # a table made again
         try:
             fn()
         finally:
