@@ -208,11 +208,13 @@ def test_vqa_nav_learns_from_the_modular_navigators_frames(tiny, tiny_run, tmp_p
 
 def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkeypatch):
     from contextlib import contextmanager
+    from dataclasses import replace
 
     import eqa.rollout.episodes
+    from eqa.data.format import load_dataset
     from eqa.fileio import JobStore
     from eqa.train.common import make_config
-    from eqa.train.vqa_nav import EPISODES, VQANavConfig, train_vqa_nav
+    from eqa.train.vqa_nav import EPISODES, VQANavConfig, rollout_key, train_vqa_nav
 
     cfg = make_config(VQANavConfig, "tiny", "vqa-nav", navigators=("Modular-True", "Forward-only"))
     whole, cut = tmp_path / "whole", tmp_path / "cut"
@@ -258,12 +260,21 @@ def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkey
     assert {k: v for k, v in m_cut.items() if "seconds" not in k} == {
         k: v for k, v in m_whole.items() if "seconds" not in k
     }
+    # The rollouts' key follows the checkpoints' bytes and the rollout config, not training's.
+    files = [cut / "cnn.pt"]
+    key = rollout_key(load_dataset(tiny), "enc", cfg, files)
+    assert rollout_key(load_dataset(tiny), "enc", replace(cfg, epochs=9), files) == key
+    assert rollout_key(load_dataset(tiny), "enc", replace(cfg, seed=1), files) != key
+    assert rollout_key(load_dataset(tiny), "enc", cfg, [cut / "vqa.pt"]) != key
     # Results of other inputs are not reused: a new key empties the store; another job's
-    # description under the same name is not read back.
+    # description under the same name, or a file that does not unpickle, is not read back.
     store = JobStore(tmp_path / "store", "key-a")
     store.put("train-h", ("h", ["q1"]), 1)
     assert store.get("train-h", ("h", ["q1"])) == 1 and store.get("train-h", ("h", ["q2"])) is None
     assert JobStore(tmp_path / "store", "key-b").get("train-h", ("h", ["q1"])) is None
+    store = JobStore(tmp_path / "store", "key-b")
+    (store.folder / "train-h.pkl").write_bytes(b"not a pickle")
+    assert store.get("train-h", ("h", ["q1"])) is None
 
 
 def test_the_table_resumes_from_the_houses_it_finished(tiny, tiny_run, tmp_path, monkeypatch):
@@ -300,21 +311,27 @@ def test_the_table_resumes_from_the_houses_it_finished(tiny, tiny_run, tmp_path,
     assert len(rolled) == houses - 1 and again["houses_resumed"] == 1
     assert again["rows"] == whole["rows"]  # every cell, to the last digit
     assert not (out / TABLE_EPISODES).exists()  # removed once the table is made
-    # A store left by a run of other checkpoints is not read back: the answerer's weights
-    # nudged, the same file name, and every house runs again.
+    # A store left by other checkpoints is not read back: the same run folder, its answerer's
+    # weights nudged in place, and every house runs again. The same run reached by another
+    # path (a link) resumes.
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    (tmp_path / "link").symlink_to(run)
     with pytest.raises(KeyboardInterrupt):
-        eval_nav(tiny, tiny_run, "test", rows=rows, workers=1, progress=stop_after_one,
+        eval_nav(tiny, run, "test", rows=rows, workers=1, progress=stop_after_one,
                  resume_dir=out)  # fmt: skip
-    other = tmp_path / "other-run"
-    shutil.copytree(tiny_run, other)
-    ck = load_checkpoint(other / "vqa.pt")
+    rolled.clear()
+    assert eval_nav(tiny, tmp_path / "link", "test", rows=rows, workers=1,
+                    resume_dir=out)["houses_resumed"] == 1  # fmt: skip
+    with pytest.raises(KeyboardInterrupt):
+        eval_nav(tiny, run, "test", rows=rows, workers=1, progress=stop_after_one,
+                 resume_dir=out)  # fmt: skip
+    ck = load_checkpoint(run / "vqa.pt")
     first = next(iter(ck["model"]))
     ck["model"][first] = ck["model"][first] + 0.01
-    save_checkpoint(other / "vqa.pt", **ck)
+    save_checkpoint(run / "vqa.pt", **ck)
     rolled.clear()
-    assert (
-        eval_nav(tiny, other, "test", rows=rows, workers=1, resume_dir=out)["houses_resumed"] == 0
-    )
+    assert eval_nav(tiny, run, "test", rows=rows, workers=1, resume_dir=out)["houses_resumed"] == 0
     assert len(rolled) == houses
 
 

@@ -136,11 +136,13 @@ def file_digest(path: str | os.PathLike) -> str:
 class JobStore:
     """Finished jobs' results, one file each, so that long work resumes where it stopped.
 
-    ``key`` names everything the results depend on (the inputs' digests, the config); a folder
-    holding another key's results is emptied when opened. Each result is stored with a ``tag``
-    (the job's own description, such as its house and questions) and read back only for the
-    same tag. Files are written under a temporary name and renamed, so a kill mid-write leaves
-    no half result. The results are pickles: read only folders this program wrote.
+    ``key`` names everything the results depend on (the inputs' digests, the config); with the
+    package's version it makes the folder's ``key.json``, and a folder holding another key's
+    results is emptied when opened. Each result is stored with a ``tag`` (the job's own
+    description, such as its house and questions) and read back only for the same tag; a file
+    that does not unpickle (another version's classes) counts as not stored. Files are written
+    under a temporary name and renamed, so a kill mid-write leaves no half result. The results
+    are pickles: read only folders this program wrote.
     """
 
     def __init__(self, folder: str | os.PathLike, key: str):
@@ -148,6 +150,9 @@ class JobStore:
         import json
         import shutil
 
+        from eqa import __version__
+
+        key = f"{key} eqa {__version__}"
         self.folder = Path(folder)
         key_file = self.folder / "key.json"
         if self.folder.exists() and (
@@ -167,8 +172,11 @@ class JobStore:
         path = self._path(name)
         if not path.exists():
             return None
-        with open(path, "rb") as f:
-            saved_tag, value = pickle.load(f)
+        try:
+            with open(path, "rb") as f:
+                saved_tag, value = pickle.load(f)
+        except Exception:  # noqa: BLE001 - unreadable: run the job again, and overwrite it
+            return None
         return value if saved_tag == tag else None
 
     def put(self, name: str, tag, value) -> None:

@@ -34,8 +34,9 @@ column and counted in ``spawns_skipped``.
 
 Given a folder to resume in (``eqa eval nav --out``, ``eqa reproduce``), every house's episodes
 are kept in its ``.table_episodes/`` as they end (:class:`~eqa.fileio.JobStore`, keyed by the
-dataset, the checkpoints' bytes, the split and the rows), so an interrupted table starts again
-from the houses it had not finished; the folder is removed once the table is made.
+dataset, the split and the checkpoints' bytes; each house's file is read back only for the same
+questions, rows and seed), so an interrupted table starts again from the houses it had not
+finished; the folder is removed once the table is made. HumanNav's replays always run.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from contextlib import closing
 from pathlib import Path
 from typing import Any
 
@@ -366,9 +368,7 @@ def eval_nav(
             jobs.append(job)
     episodes: list[Episode] = []
     counters = {"rendered": 0, "steps": 0}
-    fresh_steps = 0  # the steps run by this call (not read back), for the throughput
     skipped = dict.fromkeys(SPAWNS, 0)
-    t0 = time.perf_counter()
     worker = {
         "data_dir": str(data_dir),
         "cnn_ckpt": str(ckpt_dir / "cnn.pt"),
@@ -384,39 +384,30 @@ def eval_nav(
             "but ShortestPath+VQA, which answers with the paper's vqa.pt"
         )
     n_workers = workers or default_workers()
-    store = None
-    if resume_dir is not None:
-        files = [worker["cnn_ckpt"], worker["vqa_ckpt"], *worker["navigators"].values()]
-        files += [f for f in (worker["nav_vqa_ckpt"], worker["blind_ckpt"]) if f is not None]
-        if perception.exists():
-            files.append(perception)
-        spec = {
-            "dataset": dataset["fingerprint"],
-            "split": split,
-            "checkpoints": {str(f): file_digest(f) for f in files},
-            "nav_answerer": nav_answerer,
-        }
-        key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
-        store = JobStore(Path(resume_dir) / TABLE_EPISODES, key)
     # HumanNav's replays are not kept: the demonstrations may change between runs.
-    names = [f"{k:04d}-{job.house}" for k, job in enumerate(jobs)]
+    store = (
+        None if resume_dir is None else _table_store(resume_dir, dataset, split, worker, perception)
+    )
     stored = [
-        store.get(names[k], job) if store is not None and k not in human else None
+        store.get(job.house, job) if store is not None and k not in human else None
         for k, job in enumerate(jobs)
     ]
     todo = [job for job, got in zip(jobs, stored, strict=True) if got is None]
-    fresh_episodes = 0
-    with (progress or silent)("navigation episodes", len(qids)) as adv:
-        results = imap(RolloutWorker.run_house, todo, n_workers, RolloutWorker, **worker)
+    resumed = {"episodes": 0, "steps": 0}  # read back, not run by this call (throughput)
+    t0 = time.perf_counter()
+    with (
+        (progress or silent)("navigation episodes", len(qids)) as adv,
+        closing(imap(RolloutWorker.run_house, todo, n_workers, RolloutWorker, **worker)) as run,
+    ):
         for k, got in enumerate(stored):
             if got is None:
-                eps, c = next(results)
-                fresh_episodes += len(eps)
-                fresh_steps += c["steps"]
+                eps, c = next(run)
                 if store is not None and k not in human:
-                    store.put(names[k], jobs[k], (eps, c))
+                    store.put(jobs[k].house, jobs[k], (eps, c))
             else:
                 eps, c = got
+                resumed["episodes"] += len(eps)
+                resumed["steps"] += c["steps"]
             if k in human:
                 for e in eps:
                     d = human[k].get((e.question, e.spawn))
@@ -425,12 +416,11 @@ def eval_nav(
                         episodes.append(e)
                 continue
             episodes += eps
-            for k in counters:
-                counters[k] += c[k]
+            for name in counters:
+                counters[name] += c[name]
             for sp, n in c["skipped"].items():
                 skipped[sp] += n
             adv(len({e.question for e in eps}))
-        results.close()  # every job is in: the workers go
     seconds = time.perf_counter() - t0
     out = aggregate(episodes, types)
     truth = {q["id"]: q["answer"] for qs in dataset["questions"].values() for q in qs}
@@ -476,11 +466,11 @@ def eval_nav(
         notes=notes,
         seconds=round(seconds, 1),
         throughput={
-            "episodes_per_s": round(fresh_episodes / seconds, 2),
-            "steps_per_s": round(fresh_steps / seconds, 1),
+            "episodes_per_s": round((len(episodes) - resumed["episodes"]) / seconds, 2),
+            "steps_per_s": round((counters["steps"] - resumed["steps"]) / seconds, 1),
             "frames_rendered": counters["rendered"],
         },
-        houses_resumed=sum(got is not None for got in stored),
+        houses_resumed=len(jobs) - len(todo),
         paper={r: {k: list(v) for k, v in p.items()} for r, p in PAPER.items()},
     )
     if keep_episodes:
@@ -488,6 +478,26 @@ def eval_nav(
     if store is not None:
         store.remove()  # the table is made: its episodes are not needed again
     return out
+
+
+def _table_store(resume_dir, dataset, split: str, worker: dict, perception: Path) -> JobStore:
+    """The :class:`~eqa.fileio.JobStore` of a table's finished houses in ``resume_dir``.
+
+    Its key: the dataset (whose fingerprint pins every house file), the split, and the bytes of
+    every checkpoint by its role (so that a run folder reached by another path still resumes).
+    """
+    roles = {"cnn": worker["cnn_ckpt"], "vqa": worker["vqa_ckpt"]}
+    roles |= {f"row {r}": f for r, f in worker["navigators"].items()}
+    roles |= {"vqa-nav": worker["nav_vqa_ckpt"], "blind": worker["blind_ckpt"]}
+    if perception.exists():
+        roles["perception"] = str(perception)
+    spec = {
+        "dataset": dataset["fingerprint"],
+        "split": split,
+        "checkpoints": {role: file_digest(f) for role, f in roles.items() if f is not None},
+    }
+    key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
+    return JobStore(Path(resume_dir) / TABLE_EPISODES, key)
 
 
 def format_cell(v, pct: bool) -> str:

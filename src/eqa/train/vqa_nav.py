@@ -113,10 +113,11 @@ def episode_stacks(
     for job, part in zip(jobs, parts, strict=True):
         if part is None:
             eps, _ = next(done)
-            part = stack_episodes(eps)
+            part = stack_episodes(eps) if eps else {}  # every question shorter than the spawns
             if store is not None:
                 store.put(f"{split}-{job.house}", job, part)
-        got.append(part)
+        if part:
+            got.append(part)
         if adv is not None:
             adv(1)
     if not got:
