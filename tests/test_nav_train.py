@@ -206,11 +206,25 @@ def test_vqa_nav_learns_from_the_modular_navigators_frames(tiny, tiny_run, tmp_p
     assert list(ck["config"]["vqa_nav"]["navigators"]) == ["Modular-True", "Forward-only"]
 
 
+def count_rollouts(monkeypatch) -> list[str]:
+    """The houses RolloutWorker.run_house runs from now on (in this process: workers=1)."""
+    import eqa.rollout.episodes
+
+    rolled: list[str] = []
+    real = eqa.rollout.episodes.RolloutWorker.run_house
+
+    def counted(self, job):
+        rolled.append(job.house)
+        return real(self, job)
+
+    monkeypatch.setattr(eqa.rollout.episodes.RolloutWorker, "run_house", counted)
+    return rolled
+
+
 def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkeypatch):
     from contextlib import contextmanager
     from dataclasses import replace
 
-    import eqa.rollout.episodes
     from eqa.data.format import load_dataset
     from eqa.fileio import JobStore
     from eqa.train.common import make_config
@@ -220,14 +234,7 @@ def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkey
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     for run in (whole, cut):
         shutil.copytree(tiny_run, run)
-    rolled: list[str] = []
-    real = eqa.rollout.episodes.RolloutWorker.run_house
-
-    def counted(self, job):
-        rolled.append(job.house)
-        return real(self, job)
-
-    monkeypatch.setattr(eqa.rollout.episodes.RolloutWorker, "run_house", counted)
+    rolled = count_rollouts(monkeypatch)
     m_whole = train_vqa_nav(cfg, tiny, whole, workers=1)
     jobs = len(rolled)
     assert jobs >= 3 and not (whole / EPISODES).exists()  # removed once vqa-nav.pt is written
@@ -280,18 +287,10 @@ def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkey
 def test_the_table_resumes_from_the_houses_it_finished(tiny, tiny_run, tmp_path, monkeypatch):
     from contextlib import contextmanager
 
-    import eqa.rollout.episodes
     from eqa.evaluate.nav import TABLE_EPISODES, eval_nav
 
     rows = ["Modular-True", "Forward-only", "Random", "ShortestPath+VQA"]
-    rolled: list[str] = []
-    real = eqa.rollout.episodes.RolloutWorker.run_house
-
-    def counted(self, job):
-        rolled.append(job.house)
-        return real(self, job)
-
-    monkeypatch.setattr(eqa.rollout.episodes.RolloutWorker, "run_house", counted)
+    rolled = count_rollouts(monkeypatch)
     whole = eval_nav(tiny, tiny_run, "test", rows=rows, workers=1)
     houses = len(rolled)
     assert houses >= 2 and whole["houses_resumed"] == 0
