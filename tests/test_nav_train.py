@@ -334,6 +334,43 @@ def test_the_table_resumes_from_the_houses_it_finished(tiny, tiny_run, tmp_path,
     assert len(rolled) == houses
 
 
+def test_training_rollouts_without_diagnostics_are_the_same_episodes(tiny, tiny_run):
+    from eqa.data.format import load_dataset
+    from eqa.rollout.episodes import HouseJob, RolloutWorker
+
+    d = load_dataset(tiny)
+    house = next(h for h in sorted(d["splits"]["train"]) if d["questions"].get(h))
+    ids = [q["id"] for q in d["questions"][house]]
+    w = RolloutWorker(str(tiny), str(tiny_run / "cnn.pt"), str(tiny_run / "vqa.pt"), {})
+    try:
+        runs = {
+            flag: w.run_house(
+                HouseJob(
+                    house,
+                    ids,
+                    ["T10", "T20"],
+                    ["Random", "Forward-only"],
+                    record=True,
+                    diagnostics=flag,
+                )
+            )[0]  # fmt: skip
+            for flag in (True, False)
+        }
+    finally:
+        w.close()
+    assert len(runs[True]) == len(runs[False]) > 0
+    objects = 0
+    for a, b in zip(runs[True], runs[False], strict=True):
+        assert (a.question, a.spawn, a.row, a.actions, a.poses) == (b.question, b.spawn, b.row,
+                                                                    b.actions, b.poses)  # fmt: skip
+        assert a.distances == b.distances and np.array_equal(a.scores, b.scores)
+        assert np.array_equal(a.record["frames"], b.record["frames"])
+        assert np.isnan(b.visible) and np.isnan(b.goal_distance)  # not computed for training
+        assert np.isfinite(a.goal_distance)
+        objects += np.isfinite(a.visible)
+    assert objects > 0  # the evaluation's episodes do carry the diagnostic
+
+
 def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path, monkeypatch):
     out = tmp_path / "results"
     args = ["reproduce", "--preset", "tiny", "--data", str(tiny), "--out", str(out), "--json"]

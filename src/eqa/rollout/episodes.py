@@ -78,6 +78,10 @@ class HouseJob:
     max_actions: int = AGENT.max_actions
     replays: dict[tuple, list[int]] = field(default_factory=dict)  # HumanNav's actions
     repeats: int = 1  # episodes per (question, spawn, row): RL samples several from one start
+    # The evaluation's diagnostics, ``visible`` (a semantic render of every answer pose) and
+    # ``goal_distance``; training that rewards neither leaves them NaN (PPO: about 12% of a
+    # rollout step once the policy stops early, docs/BENCHMARKS.md)
+    diagnostics: bool = True
 
 
 @dataclass
@@ -315,7 +319,7 @@ class RolloutWorker:
         by_row = {row: [e for e in runs if e.row == row] for row in job.rows}
         self._warm_up(agents, by_row, feats, job.record)
         self._act(agents, runs, feats, collider, job, self.renderer)
-        episodes = self._answer(runs, agents, feats, house, grid, job.record)
+        episodes = self._answer(runs, agents, feats, house, grid, job.record, job.diagnostics)
         steps = sum(len(e.actions) for e in runs)
         return episodes, {"rendered": feats.rendered, "steps": steps, "skipped": skipped}
 
@@ -504,7 +508,9 @@ class RolloutWorker:
             out.append(best)
         return out
 
-    def _answer(self, runs, agents, feats, house, grid, record: bool) -> list[Episode]:
+    def _answer(
+        self, runs, agents, feats, house, grid, record: bool, diagnostics: bool = True
+    ) -> list[Episode]:
         """Answer from the last 5 frames seen (expert frames before the spawn fill in)."""
         if not runs:
             return []
@@ -532,15 +538,17 @@ class RolloutWorker:
         fields, centres = {}, {}
         # The question-only model sees no frame: the object is in view in none of its frames.
         seen = [[] if e.row == QUESTION_ONLY else fr for e, fr in zip(runs, last, strict=True)]
-        shares = self._target_shares(runs, seen)
+        shares = self._target_shares(runs, seen) if diagnostics else [float("nan")] * len(runs)
         out = []
         for k, (e, sc, vis) in enumerate(zip(runs, scores, shares, strict=True)):
             q = e.q
             if q["id"] not in fields:
                 fields[q["id"]] = grid.distance_to(question_region(grid, house, q, self.margin))
-                entry = question_region(grid, house, q, GOAL_ENTRY_MARGIN)
-                centres[q["id"]] = grid.distance_to_point(*goal_center(house, q), entry)
+                if diagnostics:
+                    entry = question_region(grid, house, q, GOAL_ENTRY_MARGIN)
+                    centres[q["id"]] = grid.distance_to_point(*goal_center(house, q), entry)
             end = e.poses[-1]
+            goal = distance_at(centres[q["id"]], grid, end[0], end[1]) if diagnostics else math.nan
             ep = Episode(
                 question=q["id"],
                 spawn=str(e.spawn),
@@ -551,7 +559,7 @@ class RolloutWorker:
                 distances=[distance_at(fields[q["id"]], grid, p[0], p[1]) for p in e.poses],
                 rooms=[grid.room_at(p[0], p[1]) for p in e.poses],
                 target_room=int(q["target"]["room"]),
-                goal_distance=distance_at(centres[q["id"]], grid, end[0], end[1]),
+                goal_distance=goal,
                 scores=sc,
                 answer=ds["vocab"]["answers"][q["answer"]],
                 visible=vis,

@@ -130,8 +130,9 @@ def sample_jobs(dataset: DatasetRecord, cfg: PPOConfig, rng: np.random.Generator
         ]
         for k in sorted(set(k_of)):
             ids = [qs[i]["id"] for i, kk in zip(pick, k_of, strict=True) if kk == k]
+            # the visible share only where the view reward needs it
             jobs.append(HouseJob(str(hid), ids, [f"T{k}"], [ROW], sample=True, record=True,
-                                 repeats=cfg.repeats))  # fmt: skip
+                                 repeats=cfg.repeats, diagnostics=cfg.view_reward > 0))  # fmt: skip
     return jobs
 
 

@@ -163,7 +163,8 @@ def sample_jobs(
             spawn[j] = max(k for k in LEVELS if k <= min(n, spawn[j]))
         for k in sorted({int(x) for x in spawn}):
             ids = [qs[i]["id"] for i in pick[spawn == k]]
-            jobs.append(HouseJob(str(hid), ids, [f"T{k}"], [ROW]))
+            # the visible share only where the view reward needs it
+            jobs.append(HouseJob(str(hid), ids, [f"T{k}"], [ROW], diagnostics=cfg.view_reward > 0))
     return jobs
 
 
