@@ -114,6 +114,8 @@ def episode_stacks(
         if part is None:
             eps, _ = next(done)
             part = stack_episodes(eps) if eps else {}  # every question shorter than the spawns
+            if part:  # kept as recorded, in float16 (half the store's disk; exact on the way back)
+                part["frames"] = part["frames"].half()
             if store is not None:
                 store.put(f"{split}-{job.house}", job, part)
         if part:
@@ -139,7 +141,7 @@ def stack_episodes(episodes: list) -> dict:
     return {
         "tokens": torch.stack(tokens),
         "answers": torch.tensor(answers),
-        "frames": torch.stack(frames),  # float16, as recorded
+        "frames": torch.stack(frames).float(),
     }
 
 
