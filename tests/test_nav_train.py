@@ -275,11 +275,11 @@ def test_vqa_nav_rollouts_resume_house_by_house(tiny, tiny_run, tmp_path, monkey
     assert rollout_key(load_dataset(tiny), "enc", cfg, [cut / "vqa.pt"]) != key
     # Results of other inputs are not reused: a new key empties the store; another job's
     # description under the same name, or a file that does not unpickle, is not read back.
-    store = JobStore(tmp_path / "store", "key-a")
+    store = JobStore(tmp_path / "store", {"run": "a"})
     store.put("train-h", ("h", ["q1"]), 1)
     assert store.get("train-h", ("h", ["q1"])) == 1 and store.get("train-h", ("h", ["q2"])) is None
-    assert JobStore(tmp_path / "store", "key-b").get("train-h", ("h", ["q1"])) is None
-    store = JobStore(tmp_path / "store", "key-b")
+    assert JobStore(tmp_path / "store", {"run": "b"}).get("train-h", ("h", ["q1"])) is None
+    store = JobStore(tmp_path / "store", {"run": "b"})
     (store.folder / "train-h.pkl").write_bytes(b"not a pickle")
     assert store.get("train-h", ("h", ["q1"])) is None
 

@@ -136,23 +136,25 @@ def file_digest(path: str | os.PathLike) -> str:
 class JobStore:
     """Finished jobs' results, one file each, so that long work resumes where it stopped.
 
-    ``key`` names everything the results depend on (the inputs' digests, the config); with the
-    package's version it makes the folder's ``key.json``, and a folder holding another key's
-    results is emptied when opened. Each result is stored with a ``tag`` (the job's own
-    description, such as its house and questions) and read back only for the same tag; a file
-    that does not unpickle (another version's classes) counts as not stored. Files are written
-    under a temporary name and renamed, so a kill mid-write leaves no half result. The results
-    are pickles: read only folders this program wrote.
+    ``spec`` names everything the results depend on (the inputs' digests, the config; plain
+    JSON values); its hash with the package's version makes the folder's ``key.json``, and a
+    folder holding another key's results is emptied when opened. Each result is stored with a
+    ``tag`` (the job's own description, such as its house and questions) and read back only for
+    the same tag; a file that does not unpickle (another version's classes) counts as not
+    stored. Files are written under a temporary name and renamed, so a kill mid-write leaves no
+    half result. The results are pickles: read only folders this program wrote.
     """
 
-    def __init__(self, folder: str | os.PathLike, key: str):
-        """Open (or start) the store in ``folder`` for work of ``key``."""
+    def __init__(self, folder: str | os.PathLike, spec: dict):
+        """Open (or start) the store in ``folder`` for work of ``spec``."""
+        import hashlib
         import json
         import shutil
 
         from eqa import __version__
 
-        key = f"{key} eqa {__version__}"
+        text = json.dumps({"spec": spec, "eqa": __version__}, sort_keys=True)
+        key = hashlib.sha256(text.encode()).hexdigest()[:16]
         self.folder = Path(folder)
         key_file = self.folder / "key.json"
         if self.folder.exists() and (

@@ -21,7 +21,7 @@ from typing import Any, NotRequired, TypedDict, cast
 
 import numpy as np
 
-from eqa.fileio import atomic_write_text
+from eqa.fileio import atomic_write_text, file_digest
 from eqa.house.generate import GENERATOR_VERSION, house_filename
 from eqa.house.model import House
 from eqa.questions.engine import Question
@@ -103,7 +103,7 @@ class DatasetFormatError(ValueError):
 
 def house_digest(path: str | os.PathLike) -> str:
     """SHA-256 of a house file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return file_digest(path)
 
 
 def _bbox(house: House, q: Question) -> list[dict[str, Any]]:

@@ -41,7 +41,6 @@ finished; the folder is removed once the table is made. HumanNav's replays alway
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from contextlib import closing
@@ -496,8 +495,7 @@ def _table_store(resume_dir, dataset, split: str, worker: dict, perception: Path
         "split": split,
         "checkpoints": {role: file_digest(f) for role, f in roles.items() if f is not None},
     }
-    key = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
-    return JobStore(Path(resume_dir) / TABLE_EPISODES, key)
+    return JobStore(Path(resume_dir) / TABLE_EPISODES, spec)
 
 
 def format_cell(v, pct: bool) -> str:

@@ -17,8 +17,6 @@ as they are rolled out (:class:`~eqa.fileio.JobStore`), and that folder is remov
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -80,13 +78,13 @@ def rollout_jobs(dataset: DatasetRecord, split: str, n: int, rows: list[str], rn
     return [HouseJob(h, ids, list(SPAWNS), rows, record=True) for h, ids in by_house.items()]
 
 
-def rollout_key(dataset: DatasetRecord, encoder: str, cfg: VQANavConfig, files: list) -> str:
-    """A hash of what the rollouts depend on.
+def rollout_key(dataset: DatasetRecord, encoder: str, cfg: VQANavConfig, files: list) -> dict:
+    """What the rollouts depend on (the :class:`~eqa.fileio.JobStore`'s spec).
 
     The dataset, the CNN, the navigators' checkpoint files, and the config's questions,
     navigators and seed (not its training fields).
     """
-    spec = {
+    return {
         "dataset": dataset["fingerprint"],
         "encoder": encoder,
         "checkpoints": [file_digest(f) for f in files],
@@ -95,7 +93,6 @@ def rollout_key(dataset: DatasetRecord, encoder: str, cfg: VQANavConfig, files: 
         "navigators": list(cfg.navigators),
         "seed": cfg.seed,
     }
-    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def episode_stacks(
@@ -181,8 +178,7 @@ def train_vqa_nav(
     t0 = time.perf_counter()
     train_jobs = rollout_jobs(dataset, "train", cfg.questions, rows, rng)
     val_jobs = rollout_jobs(dataset, "val", cfg.val_questions, rows, rng)
-    key = rollout_key(dataset, enc_key, cfg, sorted(set(files)))
-    store = JobStore(run_dir / EPISODES, key)
+    store = JobStore(run_dir / EPISODES, rollout_key(dataset, enc_key, cfg, sorted(set(files))))
     bar = progress or silent
     with run_pool(run_dir, data_dir, navs, workers=workers) as pool:
         with bar("navigators' episodes (houses)", len(train_jobs) + len(val_jobs)) as adv:
