@@ -7,7 +7,8 @@ import torch
 from eqa.house.catalog import SEMANTIC_NAMES
 from eqa.metrics import answer_metrics, bootstrap_ci, ranks
 from eqa.models.checkpoint import load_checkpoint, save_checkpoint
-from eqa.models.cnn import OUTPUT_STRIDE, Encoder, MultitaskCNN
+from eqa.models.cnn import OUTPUT_STRIDE, Encoder, MultitaskCNN, encode_rgb, inference_encoder
+from eqa.models.nav import LSTMNav
 from eqa.models.vqa import BlindModel, QuestionEncoder, VQAModel
 from eqa.train.common import seed_everything
 from eqa.train.vqa import VQAConfig
@@ -24,6 +25,48 @@ def test_cnn_shapes_match_the_paper():
     assert out["seg"].shape == (2, len(SEMANTIC_NAMES), s, s)
     assert out["depth"].shape == (2, s, s) and out["rgb"].shape == (2, 3, s, s)
     assert m.encoder(torch.rand(2, 3, 128, 128)).shape == (2, 512)
+
+
+def test_the_inference_encoder_gives_the_encoders_features_in_any_batch():
+    """Rollouts and feature caches read the fused copy, a few frames a call; training the other."""
+    seed_everything(0)
+    enc = Encoder()
+    for m in enc.modules():  # BatchNorm statistics other than the identity, to fold
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.2, 0.2)
+            m.running_var.uniform_(0.5, 2.0)
+    frames = torch.randint(0, 256, (11, 160, 160, 3), dtype=torch.uint8)
+    with torch.no_grad():
+        want = enc.eval()(frames.permute(0, 3, 1, 2).float() / 255)
+    fast = inference_encoder(enc)
+    assert not any(isinstance(m, torch.nn.MaxPool2d) for m in fast.modules())
+    got = encode_rgb(fast, frames)
+    assert got.shape == want.shape == (11, Encoder.feature_dim(160))
+    assert torch.allclose(got, want, atol=1e-4, rtol=1e-4)
+    for batch in (1, 3, 64):  # the features do not depend on how many go through at once
+        assert torch.equal(encode_rgb(fast, frames, batch=batch), got)
+
+
+def test_padded_outputs_are_the_lstms_outputs_on_every_episodes_own_steps():
+    """PPO's update runs episodes of similar length together; the steps it reads are unchanged."""
+    seed_everything(0)
+    nav = LSTMNav(feature_dim=24, vocab_size=30)
+    lengths = torch.tensor([3, 17, 1, 9, 17, 4, 12])
+    frames = torch.randn(7, 17, 24)
+    prev = torch.randint(0, 5, (7, 17))
+    q = nav.encode_question(torch.randint(1, 30, (7, 6)), 7)
+    want, _ = nav.outputs(frames, prev, q)
+    got = nav.padded_outputs(frames, prev, q, lengths, groups=3)
+    assert got.shape == want.shape
+    own = torch.arange(17)[None] < lengths[:, None]
+    assert torch.allclose(got[own], want[own], atol=1e-6)
+    # the gradient of a loss on the own steps is the same
+    grads = []
+    for out in (want, got):
+        nav.zero_grad()
+        out[own].square().sum().backward(retain_graph=True)
+        grads.append(torch.cat([p.grad.flatten() for p in nav.parameters() if p.grad is not None]))
+    assert torch.allclose(grads[0], grads[1], atol=1e-5)
 
 
 def test_question_encoder_ignores_padding():

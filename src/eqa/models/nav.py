@@ -148,6 +148,25 @@ class LSTMNav(_WithQuestion):
         )
         return self.rnn(x, state)
 
+    def padded_outputs(
+        self, frames, prev_actions, q, lengths: torch.Tensor, groups: int = 4
+    ) -> torch.Tensor:
+        """The LSTM's outputs (B, T, hidden) of padded episodes of ``lengths`` (B,) steps.
+
+        The same as :meth:`outputs` on every step before an episode's length, faster where the
+        lengths differ: the episodes are run in ``groups`` groups of similar length, each cut
+        at its longest (a batch of RL episodes from a few steps to a hundred is mostly
+        padding). Steps after a group's longest are zeros.
+        """
+        b, t = frames.shape[:2]
+        order = torch.argsort(lengths, stable=True)
+        parts = []
+        for idx in order.tensor_split(min(groups, b)):
+            tg = int(lengths[idx].max())
+            out, _ = self.outputs(frames[idx, :tg], prev_actions[idx, :tg], q[idx])
+            parts.append(nn.functional.pad(out, (0, 0, 0, t - tg)))
+        return torch.cat(parts)[torch.argsort(order)]
+
     def forward(self, frames, prev_actions, q, state=None):
         """Frames (B, T, D), previous actions (B, T), question (B, q_dim) -> (B, T, 4), state."""
         out, state = self.outputs(frames, prev_actions, q, state)

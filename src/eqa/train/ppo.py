@@ -107,8 +107,9 @@ class ActorCritic(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Action logits (B, T, 4) and values (B, T) of padded recorded episodes."""
-        q = self.actor.encode_question(batch["tokens"], len(batch["tokens"]))
-        out, _ = self.actor.outputs(batch["frames"], batch["prev"], q)
+        lengths = batch["length"]
+        q = self.actor.encode_question(batch["tokens"], len(lengths))
+        out = self.actor.padded_outputs(batch["frames"], batch["prev"], q, lengths)
         return self.actor.head(out), self.critic(out.detach()).squeeze(-1)
 
 
@@ -137,7 +138,7 @@ def sample_jobs(dataset: DatasetRecord, cfg: PPOConfig, rng: np.random.Generator
 
 
 def episode_batch(episodes: list[Episode], cfg: PPOConfig) -> dict[str, torch.Tensor]:
-    """Recorded episodes, padded: frames, previous actions, actions, own-step mask, rewards."""
+    """Recorded episodes, padded: frames, previous and own actions, own steps, rewards, lengths."""
     recs = [e.record for e in episodes]
     n, tmax = len(recs), max(len(r["actions"]) for r in recs)
     d = recs[0]["frames"].shape[-1]
@@ -156,8 +157,9 @@ def episode_batch(episodes: list[Episode], cfg: PPOConfig) -> dict[str, torch.Te
         own[i, w:t] = True
         rewards[i, w:t] = torch.from_numpy(episode_rewards(e, cfg)).float()  # type: ignore[arg-type]
     tokens = torch.tensor(np.array([r["tokens"] for r in recs]))
+    length = torch.tensor([len(r["actions"]) for r in recs])
     return {"frames": frames, "prev": prev, "actions": actions, "own": own,
-            "rewards": rewards, "tokens": tokens}  # fmt: skip
+            "rewards": rewards, "tokens": tokens, "length": length}  # fmt: skip
 
 
 def gae(
