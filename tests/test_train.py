@@ -2,6 +2,8 @@
 
 import json
 
+import torch
+
 from typer.testing import CliRunner
 
 from eqa.cli.main import app
@@ -122,3 +124,23 @@ def test_tensorboard_has_the_config_and_train_beside_val(tiny_run):
     assert {"train/loss", "val/loss", "train/accuracy", "val/accuracy"} <= set(
         acc.Tags()["scalars"]
     )
+
+
+def test_the_same_seed_trains_the_same_cnn_and_vqa(tiny, tiny_run, tmp_path):
+    """`eqa reproduce` promises the same checkpoints for the same seed and config."""
+    from eqa.train.cnn import CNNConfig, train_cnn
+    from eqa.train.common import make_config
+    from eqa.train.vqa import VQAConfig, train_vqa
+
+    run = tmp_path / "again"
+    train_cnn(make_config(CNNConfig, "tiny", "cnn"), tiny, run)
+    train_vqa(make_config(VQAConfig, "tiny", "vqa", model="vqa"), tiny, run / "cnn.pt", run)
+    for name in ("cnn.pt", "vqa.pt"):
+        want, got = load_checkpoint(tiny_run / name)["model"], load_checkpoint(run / name)["model"]
+        assert want.keys() == got.keys()
+        assert all(torch.equal(want[k], got[k]) for k in want), name
+    other = tmp_path / "seed1"
+    train_cnn(make_config(CNNConfig, "tiny", "cnn", seed=1), tiny, other)
+    first = load_checkpoint(tiny_run / "cnn.pt")["model"]
+    assert not all(torch.equal(v, load_checkpoint(other / "cnn.pt")["model"][k])
+                   for k, v in first.items())  # fmt: skip
