@@ -111,9 +111,12 @@ class Max2x2(nn.Module):
 
 
 def _is_max2x2(m: nn.Module) -> bool:
-    return isinstance(m, nn.MaxPool2d) and (m.kernel_size, m.stride, m.padding, m.dilation,
-                                            m.ceil_mode, m.return_indices) in (
-        (2, 2, 0, 1, False, False), ((2, 2), (2, 2), 0, 1, False, False))  # fmt: skip
+    """Whether ``m`` is a plain ``nn.MaxPool2d(2)``, which :class:`Max2x2` computes exactly."""
+    if not isinstance(m, nn.MaxPool2d) or m.ceil_mode or m.return_indices:
+        return False
+    pair = lambda v: tuple(v) if isinstance(v, tuple | list) else (v, v)  # noqa: E731
+    return (pair(m.kernel_size), pair(m.stride), pair(m.padding), pair(m.dilation)) == (
+        (2, 2), (2, 2), (0, 0), (1, 1))  # fmt: skip
 
 
 def inference_encoder(encoder: Encoder) -> nn.Module:
