@@ -861,3 +861,32 @@ def test_the_colour_table_is_cached_with_the_dataset_and_refitted_when_its_recip
     assert not calls
     monkeypatch.setattr(rooms, "FIT_FRAMES", 41)  # another recipe: fitted again
     assert rooms.room_colours(data, ds).shape == table.shape and len(calls) == 1
+
+
+def test_with_best_view_the_agent_goes_back_to_its_best_frame_before_time_runs_out(monkeypatch):
+    from eqa.params import AGENT
+    from eqa.rollout import modular
+    from eqa.sim.agent import STOP, TURN_LEFT, TURN_RIGHT
+
+    # The corridor, the prior off: exploring turns to the nearer west end. The agent's best
+    # frame was 1 m east, facing east; its frame now shows nothing.
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    m, i0, j0 = _corridor()
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["vase"]])
+    bx, by = (float(v) for v in m.centre(i0, j0 + 10))
+
+    def action(seen: int, pose=(0.05, 0.05, N_HEADINGS // 4), now: int = 0) -> int:
+        agent.maps[0], agent.pose[0] = m, pose
+        m.goal, m.seen, m.now, m.returning = None, seen, now, False
+        m.best = (40, bx, by, 0)
+        return agent._decide(0)
+
+    late = AGENT.max_actions - 6  # 7 actions left: the walk back (4) and a turn need them
+    assert action(late) == TURN_LEFT  # off: it explores to the end
+    monkeypatch.setattr(modular, "BEST_VIEW", 0.5)
+    assert action(3) == TURN_LEFT  # time enough: exploring
+    assert action(late) == TURN_RIGHT  # time to go back: turn east
+    assert action(late, now=30) == TURN_LEFT  # this frame is nearly as good: no need
+    assert action(late, (bx, by, 0)) == STOP  # back, facing as it did
+    assert action(late, (bx, by, N_HEADINGS // 4)) == TURN_RIGHT  # back: turn to that heading

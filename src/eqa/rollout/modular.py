@@ -165,6 +165,17 @@ CORE_SHARE = 1.0
 # noise (the stops it brings nearer answer no better; docs/NAVIGATION.md item 5).
 APPROACH_DEPTH = 0.0
 APPROACH_STEPS = 10
+# Measured, off: with BEST_VIEW, the agent remembers the pose whose frame showed the most sure
+# target pixels and goes back there (on its map, then turns to that heading) instead of ending
+# on a view with fewer than BEST_VIEW times as many: when it would stop, and when only enough
+# actions are left to walk back (0: off). From T-10 and T-30 a fifth of Modular-CNN's val
+# episodes had the target in view on the way and not in the 5 answer frames, and answered 41 /
+# 31% against 62 / 58% (bench/seen_on_way.py). Val houses 0-26, Modular-CNN, 0.5: accuracy
+# 54.1 / 46.9 / 36.4 -> 49.8 / 45.2 / 37.0%, %vis 70 / 58 / 32 -> 72 / 57 / 30: its best frame
+# is often a false detection, and the views it lost were mostly ones its network missed
+# (docs/NAVIGATION.md item 12).
+BEST_VIEW = 0.0
+RETURN_CHECK = 40  # actions left from which the walk back is costed every step
 # Measured, off: the floor is flat and the camera's height known, so where a column's floor
 # ends under what stands on it gives that thing's distance, whatever the predicted depth says.
 # With FLOOR_CONTACT, each column's obstacle (and a target pixel's depth, where the target is
@@ -350,6 +361,9 @@ class _Map:
     stuck: int = 0  # bumps since the target was mapped
     view: tuple[float, float] | None = None  # the last frame's target: distance (m), bearing
     approached: int = 0  # actions taken by the approach (APPROACH_DEPTH)
+    best: tuple | None = None  # (target pixels, x, y, heading) of the best frame (BEST_VIEW)
+    now: int = 0  # sure target pixels in the last frame
+    returning: bool = False  # on the way back to the best view
     box: list = field(default_factory=lambda: [MAP_CELLS, -1, MAP_CELLS, -1])  # i0 i1 j0 j1 seen
 
     def cell(self, x, y):
@@ -517,6 +531,10 @@ class ModularAgent(Agent):
             m.seen += 1
             unsure = weak[k] if FALLBACK_AFTER and weak is not None else None
             self._integrate(m, depth[k], mask[k], floor[k], right, up, x, y, hd, unsure)
+            if BEST_VIEW:
+                m.now = int(mask[k].sum())
+                if m.now >= self.perception.min_pixels and (m.best is None or m.now > m.best[0]):
+                    m.best = (m.now, float(x), float(y), int(hd))
             if APPROACH_DEPTH:
                 m.view = self._sighting(depth[k], mask[k], right, hd)
             if RELATE_FACE and self.relations[i]:
@@ -678,6 +696,59 @@ class ModularAgent(Agent):
     # -- planning --------------------------------------------------------------------------------
 
     def _decide(self, i: int) -> int:
+        step = self._plan(i)
+        m = self.maps[i]
+        if not BEST_VIEW or m.best is None:
+            return step
+        if not m.returning and m.now >= BEST_VIEW * m.best[0]:
+            return step  # this view is about as good as the best one
+        left = AGENT.max_actions - m.seen + 1  # actions left, this one included
+        must = m.returning or step == STOP
+        if must or left <= RETURN_CHECK:
+            back = self._back(i, left, must)
+            if back is not None:
+                return back
+        return step
+
+    def _back(self, i: int, left: int, must: bool) -> int | None:
+        """A step back to the best view (BEST_VIEW), or None where it cannot go back.
+
+        Always where ``must`` or where it stands there; else only once walking back and
+        turning take nearly all the ``left`` actions.
+        """
+        m, (x, y, hd) = self.maps[i], self.pose[i]
+        assert m.best is not None
+        _, bx, by, bh = m.best
+        bearing = bh * 2 * math.pi / N_HEADINGS
+        if math.hypot(bx - x, by - y) < AGENT.forward_step / 2:  # there: end on that view
+            m.returning = True
+            return self._face(bearing, hd)  # STOP once facing it
+        ai, aj = (int(v) for v in m.cell(x, y))
+        bi, bj = (int(v) for v in m.cell(bx, by))
+        win = m.window((ai, aj), WINDOW_PAD)
+        if not (win[0].start <= bi < win[0].stop and win[1].start <= bj < win[1].stop):
+            return None
+        ai, aj, bi, bj = ai - win[0].start, aj - win[1].start, bi - win[0].start, bj - win[1].start
+        blocked = ndimage.binary_dilation(
+            (m.occupied[win] > m.free[win]) | m.bumps[win], iterations=INFLATE
+        )
+        blocked[ai, aj] = blocked[bi, bj] = False  # it stood on both
+        known = (m.free[win] > 0) | (m.occupied[win] > 0)
+        local = _Local(m, win, x, y, hd, ai, aj, blocked, known)
+        walk = local.field_from()[bi, bj] * CELL / AGENT.forward_step
+        if not np.isfinite(walk):
+            return None
+        # the walk, a half turn on the way and the turn to the heading, and a margin
+        if not must and walk + ACTIONS_PER_RAD * math.pi + 3 < left:
+            return None
+        goal = np.zeros_like(blocked)
+        goal[bi, bj] = True
+        step = local.toward(goal)
+        if step is not None:
+            m.returning = True
+        return step
+
+    def _plan(self, i: int) -> int:
         m, (x, y, hd) = self.maps[i], self.pose[i]
         ai, aj = m.cell(x, y)
         win = m.window((int(ai), int(aj)), WINDOW_PAD)
