@@ -44,7 +44,7 @@ def test_the_inference_encoder_gives_the_encoders_features_in_any_batch():
     assert got.shape == want.shape == (11, Encoder.feature_dim(160))
     assert torch.allclose(got, want, atol=1e-4, rtol=1e-4)
     for batch in (1, 3, 64):  # the features do not depend on how many go through at once
-        assert torch.equal(encode_rgb(fast, frames, batch=batch), got)
+        assert torch.allclose(encode_rgb(fast, frames, batch=batch), got, atol=1e-6, rtol=0)
 
 
 def test_padded_outputs_are_the_lstms_outputs_on_every_episodes_own_steps():

@@ -876,17 +876,25 @@ def test_with_best_view_the_agent_goes_back_to_its_best_frame_before_time_runs_o
     agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["vase"]])
     bx, by = (float(v) for v in m.centre(i0, j0 + 10))
 
-    def action(seen: int, pose=(0.05, 0.05, N_HEADINGS // 4), now: int = 0) -> int:
+    def action(left: int, pose=(0.05, 0.05, N_HEADINGS // 4), now: int = 0, heading=0) -> int:
         agent.maps[0], agent.pose[0] = m, pose
-        m.goal, m.seen, m.now, m.returning = None, seen, now, False
-        m.best = (40, bx, by, 0)
+        m.goal, m.now, m.returning = None, now, False
+        m.seen = AGENT.max_actions + 1 - left  # one frame observed before every action
+        m.best = (40, bx, by, heading)
         return agent._decide(0)
 
-    late = AGENT.max_actions - 6  # 7 actions left: the walk back (4) and a turn need them
-    assert action(late) == TURN_LEFT  # off: it explores to the end
+    # Going back from the spawn facing north: a quarter turn (10 actions), 1 m (4), no turn at
+    # the end, and a margin of 2: it must set off with 16 actions left.
+    assert action(16) == TURN_LEFT  # off: it explores to the end
     monkeypatch.setattr(modular, "BEST_VIEW", 0.5)
-    assert action(3) == TURN_LEFT  # time enough: exploring
-    assert action(late) == TURN_RIGHT  # time to go back: turn east
-    assert action(late, now=30) == TURN_LEFT  # this frame is nearly as good: no need
-    assert action(late, (bx, by, 0)) == STOP  # back, facing as it did
-    assert action(late, (bx, by, N_HEADINGS // 4)) == TURN_RIGHT  # back: turn to that heading
+    assert action(17) == TURN_LEFT  # time enough: exploring
+    assert action(16) == TURN_RIGHT  # time to go back: turn east
+    assert action(16, now=30) == TURN_LEFT  # this frame is nearly as good: no need
+    assert action(3) == TURN_LEFT  # too late to get there: the planner's move
+    assert action(16, (bx, by, 0)) == STOP  # back, facing as it did
+    assert action(16, (bx - 0.2, by, 0)) == STOP  # within a step counts as back
+    assert action(16, (bx, by, N_HEADINGS // 4)) == TURN_RIGHT  # back: turn to that heading
+    # A best view that faced north costs a quarter turn more at the end: it sets off at 26.
+    north = N_HEADINGS // 4
+    assert action(27, heading=north) == TURN_LEFT
+    assert action(26, heading=north) == TURN_RIGHT

@@ -171,9 +171,10 @@ APPROACH_STEPS = 10
 # actions are left to walk back (0: off). From T-10 and T-30 a fifth of Modular-CNN's val
 # episodes had the target in view on the way and not in the 5 answer frames, and answered 41 /
 # 31% against 62 / 58% (bench/seen_on_way.py). Val houses 0-26, Modular-CNN, 0.5: accuracy
-# 54.1 / 46.9 / 36.4 -> 49.8 / 45.2 / 37.0%, %vis 70 / 58 / 32 -> 72 / 57 / 30: its best frame
-# is often a false detection, and the views it lost were mostly ones its network missed
-# (docs/NAVIGATION.md item 12).
+# 54.1 / 46.9 / 36.4 -> 51.5 / 45.2 / 36.7%, %vis 70 / 58 / 32 -> 73 / 59 / 30 (0.2: 51.8 /
+# 45.2 / 36.4%): its best frame is often a false detection, and the views it lost were mostly
+# ones its network missed (docs/NAVIGATION.md item 12). The actions left are reckoned from the frames its map has seen:
+# right for the modular rows, not for a search row's (its map starts after the look).
 BEST_VIEW = 0.0
 RETURN_CHECK = 40  # actions left from which the walk back is costed every step
 # Measured, off: the floor is flat and the camera's height known, so where a column's floor
@@ -711,18 +712,19 @@ class ModularAgent(Agent):
         return step
 
     def _back(self, i: int, left: int, must: bool) -> int | None:
-        """A step back to the best view (BEST_VIEW), or None where it cannot go back.
+        """A step back to the best view (BEST_VIEW), or None where it need not or cannot go.
 
-        Always where ``must`` or where it stands there; else only once walking back and
-        turning take nearly all the ``left`` actions.
+        Where ``must`` it goes if it can arrive in the ``left`` actions; else only once the
+        turn to set off, the walk and the turn to that heading take nearly all of them. Within
+        a step of the best pose it turns to that heading and stops.
         """
         m, (x, y, hd) = self.maps[i], self.pose[i]
         assert m.best is not None
         _, bx, by, bh = m.best
-        bearing = bh * 2 * math.pi / N_HEADINGS
-        if math.hypot(bx - x, by - y) < AGENT.forward_step / 2:  # there: end on that view
+        heading = bh * 2 * math.pi / N_HEADINGS
+        if math.hypot(bx - x, by - y) < AGENT.forward_step:  # there: end on that view
             m.returning = True
-            return self._face(bearing, hd)  # STOP once facing it
+            return self._face(heading, hd)  # STOP once facing it
         ai, aj = (int(v) for v in m.cell(x, y))
         bi, bj = (int(v) for v in m.cell(bx, by))
         win = m.window((ai, aj), WINDOW_PAD)
@@ -736,16 +738,17 @@ class ModularAgent(Agent):
         known = (m.free[win] > 0) | (m.occupied[win] > 0)
         local = _Local(m, win, x, y, hd, ai, aj, blocked, known)
         walk = local.field_from()[bi, bj] * CELL / AGENT.forward_step
-        if not np.isfinite(walk):
-            return None
-        # the walk, a half turn on the way and the turn to the heading, and a margin
-        if not must and walk + ACTIONS_PER_RAD * math.pi + 3 < left:
-            return None
+        if not np.isfinite(walk) or walk + 1 > left:
+            m.returning = False
+            return None  # it cannot arrive in time: the planner's move
+        way = math.atan2(by - y, bx - x)
+        turns = (abs(_off_heading(way, hd)) + abs(_off_heading(way, bh))) * ACTIONS_PER_RAD
+        if not must and turns + walk + 2 < left:
+            return None  # time enough yet
         goal = np.zeros_like(blocked)
         goal[bi, bj] = True
         step = local.toward(goal)
-        if step is not None:
-            m.returning = True
+        m.returning = step is not None
         return step
 
     def _plan(self, i: int) -> int:
