@@ -173,8 +173,9 @@ APPROACH_STEPS = 10
 # 31% against 62 / 58% (bench/seen_on_way.py). Val houses 0-26, Modular-CNN, 0.5: accuracy
 # 54.1 / 46.9 / 36.4 -> 51.5 / 45.2 / 36.7%, %vis 70 / 58 / 32 -> 73 / 59 / 30 (0.2: 51.8 /
 # 45.2 / 36.4%): its best frame is often a false detection, and the views it lost were mostly
-# ones its network missed (docs/NAVIGATION.md item 12). The actions left are reckoned from the frames its map has seen:
-# right for the modular rows, not for a search row's (its map starts after the look).
+# ones its network missed (docs/NAVIGATION.md item 12). The actions left are reckoned from
+# the frames its map has seen: right for the modular rows, not for a search row's (its map
+# starts after the look).
 BEST_VIEW = 0.0
 RETURN_CHECK = 40  # actions left from which the walk back is costed every step
 # Measured, off: the floor is flat and the camera's height known, so where a column's floor
