@@ -110,9 +110,9 @@ def episode_stacks(
     for job, part in zip(jobs, parts, strict=True):
         if part is None:
             eps, _ = next(done)
-            part = stack_episodes(eps) if eps else {}  # every question shorter than the spawns
-            if part:  # kept as recorded, in float16 (half the store's disk; exact on the way back)
-                part["frames"] = part["frames"].half()
+            # every question shorter than the spawns: no episodes; frames kept as recorded, in
+            # float16 (half the store's disk; exact on the way back)
+            part = stack_episodes(eps, torch.float16) if eps else {}
             if store is not None:
                 store.put(f"{split}-{job.house}", job, part)
         if part:
@@ -126,8 +126,11 @@ def episode_stacks(
     return stacks
 
 
-def stack_episodes(episodes: list) -> dict:
-    """Tokens, answers and answer frames (N, 5, D) of recorded episodes (``HouseJob.record``)."""
+def stack_episodes(episodes: list, dtype: torch.dtype = torch.float32) -> dict:
+    """Tokens, answers and answer frames (N, 5, D) of recorded episodes (``HouseJob.record``).
+
+    The frames come in ``dtype`` (they are recorded in float16).
+    """
     tokens, answers, frames = [], [], []
     for e in episodes:
         tokens.append(torch.as_tensor(e.record["tokens"]))
@@ -138,7 +141,7 @@ def stack_episodes(episodes: list) -> dict:
     return {
         "tokens": torch.stack(tokens),
         "answers": torch.tensor(answers),
-        "frames": torch.stack(frames).float(),
+        "frames": torch.stack(frames).to(dtype),
     }
 
 
