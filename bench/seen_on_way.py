@@ -19,13 +19,11 @@ eqa.rollout.modular, as in bench/modular_val.py. One process, one core.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-from eqa.rollout.episodes import VISIBLE_SHARE, HouseJob, pose_key
-from eqa.sim.agent import N_HEADINGS
+from eqa.rollout.episodes import VISIBLE_SHARE, HouseJob
 from modular_common import one_spawn, parser, patch, val_houses, worker
 
 LEARNED = {
@@ -34,20 +32,6 @@ LEARNED = {
     "LSTM+Q-DAgger": "lstm-q-dagger",
     "LSTM+Q": "lstm-q",
 }
-
-
-def largest_share(renderer, poses: list, obj: int, seen: dict) -> float:
-    """The largest pixel share of object ``obj`` over the frames from ``poses``."""
-    best = 0.0
-    for p in poses:
-        key = pose_key(p)
-        if key not in seen:
-            x, y, h = key
-            inst = renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False).instance
-            ids, counts = np.unique(inst, return_counts=True)
-            seen[key] = dict(zip(ids.tolist(), (counts / inst.size).tolist(), strict=True))
-        best = max(best, seen[key].get(obj + 1, 0.0))
-    return best
 
 
 def main() -> None:
@@ -67,12 +51,13 @@ def main() -> None:
         if not qs:
             continue
         eps = w.run_house(HouseJob(hid, qs, [args.spawn], rows))[0]
-        seen: dict = {}  # the renderer still holds this house
-        for e in eps:
-            obj = by_id[e.question]["target"].get("object")
+        objects = [by_id[e.question]["target"].get("object") for e in eps]
+        # every pose of the way, in the house the renderer still holds
+        ways = w.object_shares(objects, [e.poses for e in eps])
+        for e, obj, way in zip(eps, objects, ways, strict=True):
             if obj is None:
                 continue
-            ever = largest_share(w.renderer, e.poses, obj, seen) >= VISIBLE_SHARE
+            ever = way >= VISIBLE_SHARE
             end = e.visible >= VISIBLE_SHARE
             right = int(np.argmax(e.scores)) == e.answer
             got[e.row].append((ever, end, right))

@@ -479,16 +479,16 @@ class RolloutWorker:
                     elif len(e.actions) >= job.max_actions:
                         e.done = True
 
-    def _target_shares(self, runs: list[_Running], frames: list[list]) -> list[float]:
-        """Per episode, the largest pixel share of its target object in its answer frames.
+    def object_shares(self, objects: list, frames: list[list]) -> list[float]:
+        """Per entry, the largest pixel share of object ``objects[k]`` in the views ``frames[k]``.
 
-        NaN for questions about a room (no object). The semantic render of every distinct
-        pose is drawn once per house.
+        ``frames[k]`` lists poses [x, y, heading] in the house the renderer holds; NaN where
+        the object is None (a question about a room). The semantic render of every distinct
+        pose is drawn once per call.
         """
         shares: dict[tuple, np.ndarray] = {}
         out = []
-        for e, poses in zip(runs, frames, strict=True):
-            obj = e.q["target"].get("object")
+        for obj, poses in zip(objects, frames, strict=True):
             if obj is None:
                 out.append(float("nan"))
                 continue
@@ -538,7 +538,8 @@ class RolloutWorker:
         fields, centres = {}, {}
         # The question-only model sees no frame: the object is in view in none of its frames.
         seen = [[] if e.row == QUESTION_ONLY else fr for e, fr in zip(runs, last, strict=True)]
-        shares = self._target_shares(runs, seen) if diagnostics else [float("nan")] * len(runs)
+        objects = [e.q["target"].get("object") for e in runs]
+        shares = self.object_shares(objects, seen) if diagnostics else [float("nan")] * len(runs)
         out = []
         for k, (e, sc, vis) in enumerate(zip(runs, scores, shares, strict=True)):
             q = e.q
