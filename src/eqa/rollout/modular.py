@@ -726,18 +726,13 @@ class ModularAgent(Agent):
         if math.hypot(bx - x, by - y) < AGENT.forward_step:  # there: end on that view
             m.returning = True
             return self._face(heading, hd)  # STOP once facing it
-        ai, aj = (int(v) for v in m.cell(x, y))
+        local = _local_at(m, x, y, hd)
         bi, bj = (int(v) for v in m.cell(bx, by))
-        win = m.window((ai, aj), WINDOW_PAD)
+        win = local.win
         if not (win[0].start <= bi < win[0].stop and win[1].start <= bj < win[1].stop):
             return None
-        ai, aj, bi, bj = ai - win[0].start, aj - win[1].start, bi - win[0].start, bj - win[1].start
-        blocked = ndimage.binary_dilation(
-            (m.occupied[win] > m.free[win]) | m.bumps[win], iterations=INFLATE
-        )
-        blocked[ai, aj] = blocked[bi, bj] = False  # it stood on both
-        known = (m.free[win] > 0) | (m.occupied[win] > 0)
-        local = _Local(m, win, x, y, hd, ai, aj, blocked, known)
+        bi, bj = bi - win[0].start, bj - win[1].start
+        local.blocked[bi, bj] = False  # it stood there
         walk = local.field_from()[bi, bj] * CELL / AGENT.forward_step
         if not np.isfinite(walk) or walk + 1 > left:
             m.returning = False
@@ -746,7 +741,7 @@ class ModularAgent(Agent):
         turns = (abs(_off_heading(way, hd)) + abs(_off_heading(way, bh))) * ACTIONS_PER_RAD
         if not must and turns + walk + 2 < left:
             return None  # time enough yet
-        goal = np.zeros_like(blocked)
+        goal = np.zeros_like(local.blocked)
         goal[bi, bj] = True
         step = local.toward(goal)
         m.returning = step is not None
@@ -754,13 +749,9 @@ class ModularAgent(Agent):
 
     def _plan(self, i: int) -> int:
         m, (x, y, hd) = self.maps[i], self.pose[i]
-        ai, aj = m.cell(x, y)
-        win = m.window((int(ai), int(aj)), WINDOW_PAD)
-        free, occ, target = m.free[win], m.occupied[win], m.target[win]
-        ai, aj = int(ai) - win[0].start, int(aj) - win[1].start
-        blocked = ndimage.binary_dilation((occ > free) | m.bumps[win], iterations=INFLATE)
-        blocked[ai, aj] = False
-        known = (free > 0) | (occ > 0)
+        local = _local_at(m, x, y, hd)
+        win, ai, aj, blocked, known = local.win, local.ai, local.aj, local.blocked, local.known
+        free, target = m.free[win], m.target[win]
         late = FALLBACK_AFTER and m.seen > FALLBACK_AFTER
         if late and m.weak is not None and target.sum() < self.perception.min_pixels:
             target = m.weak[win]  # nothing sure found in time: the best guess
@@ -770,7 +761,6 @@ class ModularAgent(Agent):
         if ROOM_GATE and m.room is not None and m.room_n is not None:
             target = target * _room_allows(m.room[win], m.room_n[win])
         tgt = target > 0
-        local = _Local(m, win, x, y, hd, ai, aj, blocked, known)
         if target.sum() >= self.perception.min_pixels:
             radius = PREP_STOP_RADIUS if PREP_STOP_RADIUS and self.relations[i] else STOP_RADIUS
             r = int(round(radius / CELL))
@@ -994,6 +984,21 @@ class _Local:
         if abs(diff) <= FACE_TOLERANCE * 2:
             return FORWARD
         return TURN_LEFT if diff > 0 else TURN_RIGHT
+
+
+def _local_at(m: _Map, x: float, y: float, hd: int) -> _Local:
+    """The planning window of map ``m`` for an agent at (x, y) facing heading ``hd``.
+
+    Cells more occupied than free, or bumped into, grown by INFLATE, are blocked (the agent's
+    own cell never is); known cells are those seen free or occupied.
+    """
+    ai, aj = m.cell(x, y)
+    win = m.window((int(ai), int(aj)), WINDOW_PAD)
+    free, occ = m.free[win], m.occupied[win]
+    ai, aj = int(ai) - win[0].start, int(aj) - win[1].start
+    blocked = ndimage.binary_dilation((occ > free) | m.bumps[win], iterations=INFLATE)
+    blocked[ai, aj] = False
+    return _Local(m, win, x, y, hd, ai, aj, blocked, (free > 0) | (occ > 0))
 
 
 def room_affinity(houses: Iterable[House]) -> np.ndarray:
