@@ -107,6 +107,13 @@ def nav(
         help="Answer with CKPT/vqa-nav.pt (`eqa train vqa-nav`) for every row but the expert's"
         " and Question-only's.",
     ),
+    colour_answerer: bool = typer.Option(
+        False,
+        "--colour-answerer",
+        help="Answer colour questions from the object's pixels that CKPT/perception.pt masks in"
+        " the answer frames, where it masks enough, for every row but the expert's and"
+        " Question-only's.",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     ray: str | None = ray_option(),
 ) -> None:
@@ -120,7 +127,7 @@ def nav(
     try:
         result = eval_nav(
             data, ckpt, split, max_questions, row or None, workers, progress=progress_bar,
-            nav_answerer=nav_answerer, resume_dir=out,
+            nav_answerer=nav_answerer, resume_dir=out, colour_answerer=colour_answerer,
         )  # fmt: skip
     except user_errors() as e:
         raise fail(str(e)) from None

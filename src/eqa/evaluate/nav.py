@@ -275,6 +275,7 @@ def eval_nav(
     keep_episodes: bool = False,
     nav_answerer: bool = False,
     resume_dir=None,
+    colour_answerer: bool = False,
 ) -> dict[str, Any]:
     """The navigation table for ``split``; see the module docstring.
 
@@ -284,6 +285,9 @@ def eval_nav(
     ``keep_episodes`` adds the :class:`Episode` objects under ``"episodes"`` (not JSON).
     ``nav_answerer``: every row but ShortestPath+VQA answers with ``ckpt_dir/vqa-nav.pt`` (the
     VQA fine-tuned on navigators' frames) instead of the paper's ``vqa.pt``.
+    ``colour_answerer``: colour questions are answered from the object's pixels that
+    ``ckpt_dir/perception.pt`` masks in the answer frames, where it masks enough
+    (:mod:`eqa.rollout.colour`), for the same rows.
     """
     ckpt_dir = Path(ckpt_dir) if ckpt_dir is not None else SHIPPED
     dataset = load_dataset(data_dir)
@@ -316,6 +320,13 @@ def eval_nav(
             raise FileNotFoundError(
                 f"{perception}: missing (the Modular-CNN row's perception network); train it "
                 f"with `eqa train perception --run {ckpt_dir}`, or leave that row out"
+            )
+        load_perception(perception)
+    if colour_answerer:
+        if not perception.exists():
+            raise FileNotFoundError(
+                f"{perception}: missing (the colour answerer masks the object with it); train "
+                f"it with `eqa train perception --run {ckpt_dir}`, or leave out --colour-answerer"
             )
         load_perception(perception)
     if QUESTION_ONLY in wanted:
@@ -376,11 +387,18 @@ def eval_nav(
         "kinds": kinds,
         "nav_vqa_ckpt": str(nav_vqa) if nav_answerer else None,
         "blind_ckpt": str(blind) if QUESTION_ONLY in run_rows else None,
+        "colour_answer": colour_answerer,
     }
     if nav_answerer:
         notes.append(
             f"answers: {NAV_ANSWERER} (the VQA fine-tuned on navigators' frames) for every row "
             "but ShortestPath+VQA, which answers with the paper's vqa.pt"
+        )
+    if colour_answerer:
+        notes.append(
+            f"colour questions: answered from the object's pixels that {PERCEPTION_CKPT} masks "
+            "in the answer frames, where it masks enough (eqa.rollout.colour), for every row but "
+            "ShortestPath+VQA and Question-only"
         )
     n_workers = workers or default_workers()
     # HumanNav's replays are not kept: the demonstrations may change between runs.
@@ -461,6 +479,7 @@ def eval_nav(
             "ShortestPath+VQA": "vqa.pt",
             **({QUESTION_ONLY: BLIND} if QUESTION_ONLY in run_rows else {}),
             "others": NAV_ANSWERER if nav_answerer else "vqa.pt",
+            **({"colour": f"object colours ({PERCEPTION_CKPT})"} if colour_answerer else {}),
         },  # fmt: skip
         notes=notes,
         seconds=round(seconds, 1),
@@ -495,6 +514,8 @@ def _table_store(resume_dir, dataset, split: str, worker: dict, perception: Path
         "split": split,
         "checkpoints": {role: file_digest(f) for role, f in roles.items() if f is not None},
     }
+    if worker.get("colour_answer"):
+        spec["colour_answer"] = True
     return JobStore(Path(resume_dir) / TABLE_EPISODES, spec)
 
 

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from eqa.data.format import QuestionRecord, house_path, load_dataset, target_margin
+from eqa.house.catalog import SEMANTIC_ID
 from eqa.house.grid import GOAL_ENTRY_MARGIN, OccupancyGrid, distance_at, target_region
 from eqa.house.mesh import Mesh, house_mesh
 from eqa.house.model import House, load_house
@@ -43,6 +44,8 @@ from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
 from eqa.rollout import modular
 from eqa.rollout.agents import QUESTION_ONLY, Agent, RandomAgent, ReplayAgent, row_agent
+from eqa.rollout.colour import COLOUR_TYPES, ColourReader, histogram, object_colours
+from eqa.rollout.colour import MIN_PIXELS as COLOUR_MIN_PIXELS
 from eqa.rollout.look import SEARCH_SUFFIX, LookAgent, base_row
 from eqa.rollout.modular import (
     MODULAR_ROWS,
@@ -51,6 +54,7 @@ from eqa.rollout.modular import (
     ModularAgent,
     TruePerception,
     category_ids,
+    question_category,
     question_relation,
     room_affinity,
 )
@@ -221,6 +225,7 @@ class RolloutWorker:
         kinds: dict | None = None,
         nav_vqa_ckpt: str | None = None,
         blind_ckpt: str | None = None,
+        colour_answer: bool = False,
     ):
         """Load the dataset, the encoder, the answerer, a renderer and ``navigators`` (by row).
 
@@ -228,6 +233,10 @@ class RolloutWorker:
         ``nav_vqa_ckpt``: an answerer trained on navigators' own frames ("vqa-nav"); when given
         it answers for every row but ShortestPath+VQA, which keeps the paper's VQA.
         ``blind_ckpt``: the question-only model, which answers for the Question-only row.
+        ``colour_answer``: colour questions are answered from the object's pixels that the
+        perception network beside ``cnn_ckpt`` masks in the answer frames, where it masks
+        enough (:mod:`eqa.rollout.colour`), for every row but ShortestPath+VQA and
+        Question-only.
         """
         self.data_dir = Path(data_dir)
         self.dataset = load_dataset(data_dir, check_houses=False)
@@ -250,6 +259,8 @@ class RolloutWorker:
         self._affinity: np.ndarray | None = None
         self._room_prior: np.ndarray | None = None
         self._colours: np.ndarray | None = None
+        self.colour_answer = colour_answer
+        self._colour_reader: ColourReader | None = None
         kinds = kinds or {}
         self.models = {
             row: load_navigator(p, self.dataset, kinds.get(row))[0] for row, p in navigators.items()
@@ -508,6 +519,32 @@ class RolloutWorker:
             out.append(best)
         return out
 
+    def _read_colours(self, runs: list[_Running], last: list, scores: np.ndarray) -> None:
+        """Overwrite the scores of colour questions whose answer frames show the object.
+
+        The object's pixels are those the perception network gives the question's category at
+        the weak target's probability; with at least :data:`~eqa.rollout.colour.MIN_PIXELS` of
+        them, :class:`~eqa.rollout.colour.ColourReader` names the colour.
+        """
+        own = [
+            k
+            for k, e in enumerate(runs)
+            if e.q["type"] in COLOUR_TYPES and e.row not in (PAPER_ANSWERER_ROW, QUESTION_ONLY)
+        ]
+        if not own:
+            return
+        if self._colour_reader is None:
+            self._colour_reader = object_colours(self.data_dir, self.dataset, self.size)
+        net = self.perception("Modular-CNN")
+        answers = self.dataset["vocab"]["answers"]
+        for k in own:
+            views = _colour_views(self.renderer, last[k])
+            cat = SEMANTIC_ID[question_category(runs[k].q["program"])]
+            weak = net(views, [cat] * len(views))[4]
+            h = histogram(np.stack([v.rgb for v in views]), weak)
+            if h.sum() >= COLOUR_MIN_PIXELS:
+                scores[k] = self._colour_reader.answer_scores(h, answers, scores.shape[1])
+
     def _answer(
         self, runs, agents, feats, house, grid, record: bool, diagnostics: bool = True
     ) -> list[Episode]:
@@ -535,6 +572,8 @@ class RolloutWorker:
                 sel = torch.from_numpy(np.flatnonzero(blind))
                 scores[blind] = self.blind(tokens[sel], f[sel])[0].numpy()
                 attention[blind] = 0.0  # it reads no frame
+        if self.colour_answer:
+            self._read_colours(runs, last, scores)
         fields, centres = {}, {}
         # The question-only model sees no frame: the object is in view in none of its frames.
         seen = [[] if e.row == QUESTION_ONLY else fr for e, fr in zip(runs, last, strict=True)]
@@ -582,6 +621,14 @@ class RolloutWorker:
                 }
             out.append(ep)
         return out
+
+
+def _colour_views(renderer: Renderer, poses: list) -> list:
+    """RGB frames of poses [x, y, heading] in the house ``renderer`` holds."""
+    return [
+        renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False, semantic=False)
+        for x, y, h in poses
+    ]
 
 
 def _features(feats: FeatureCache, runs: list[_Running], reads: np.ndarray) -> torch.Tensor:

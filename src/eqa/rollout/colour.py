@@ -1,0 +1,173 @@
+"""Colour questions answered from the object's own pixels (``eqa eval nav --colour-answerer``).
+
+A colour question ("what color is the sofa?", "... in the bedroom?") asks for the colour of an
+object the agent may have in view. The paper's VQA answers it from the CNN's features of the
+last 5 frames; this answerer reads the colour off the pixels that the modular navigator's
+perception network (:class:`~eqa.rollout.modular.CnnPerception`, the agent's own camera) gives
+the question's category in those frames, at the weak target's probability
+(:data:`~eqa.rollout.modular.FALLBACK_CONFIDENCE`). Their RGB values are binned
+(:data:`LEVELS` a channel) and a multinomial logistic regression on the square roots of the
+bins' shares names the colour (:class:`ColourReader`). Where the frames hold fewer than
+:data:`MIN_PIXELS` such pixels, the VQA's answer stands.
+
+The regression is fit (:func:`fit_object_colours`) on the expert's last views of the colour
+questions of the first :data:`FIT_HOUSES` train houses, each of the last 10 frames alone and the
+last 5 together, on the target object's own pixels from the simulator's instance render
+(training data, as the room colours of :mod:`eqa.rollout.rooms`); nothing from the simulator
+is read at answer time. It is cached in the dataset's ``cache/`` (:func:`object_colours`).
+Val, docs/NAVIGATION.md item 13: Modular-CNN 54.1 / 46.9 / 36.4 -> 63.0 / 56.7 / 41.6% at
+T-10 / T-30 / T-50 (val houses 0-26, the paper's VQA for the other questions).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from eqa.data.format import DatasetRecord, house_path
+from eqa.fileio import atomic_write_bytes
+from eqa.house.catalog import COLORS
+from eqa.house.mesh import house_mesh
+from eqa.house.model import load_house
+from eqa.models.cnn import OUTPUT_STRIDE
+from eqa.sim.agent import N_HEADINGS
+from eqa.sim.render import Renderer
+
+COLOUR_TYPES = ("color", "color_room")  # the question types it answers
+NAMES = tuple(sorted(COLORS))  # the colours, in the regression's output order
+LEVELS = 8  # RGB bins a channel (LEVELS^3 features)
+MIN_PIXELS = 12  # masked pixels (perception's resolution) over the 5 frames to answer from
+FIT_HOUSES = 150  # train houses whose colour questions it is fit on
+FIT_POSES = 10  # the expert path's last poses, each a view alone (and the last 5 together)
+FIT_STEPS = 600  # full-batch Adam steps
+COLOURS_FILE = "object_colours.npz"
+
+
+def histogram(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(LEVELS^3,) counts of the masked pixels' colours.
+
+    ``rgb`` (N, H, W, 3) uint8 frames; ``mask`` (N, H / OUTPUT_STRIDE, W / OUTPUT_STRIDE), the
+    resolution perception predicts at (each mask pixel reads the frame pixel at its centre).
+    """
+    k = OUTPUT_STRIDE
+    small = rgb[:, k // 2 :: k, k // 2 :: k]
+    if small.shape[:3] != mask.shape:
+        raise ValueError(f"mask {mask.shape} does not match frames {rgb.shape} at stride {k}")
+    q = small[mask].astype(np.int64) * LEVELS // 256
+    idx = (q[:, 0] * LEVELS + q[:, 1]) * LEVELS + q[:, 2]
+    return np.bincount(idx, minlength=LEVELS**3).astype(np.float32)
+
+
+def _features(hists: np.ndarray) -> torch.Tensor:
+    """Histograms (N, B) -> the square roots of their shares (N, B)."""
+    h = torch.as_tensor(np.asarray(hists, np.float32))
+    return (h / h.sum(1, keepdim=True).clamp(min=1.0)).sqrt()
+
+
+class ColourReader:
+    """The fit regression: a colour histogram -> log-probabilities over :data:`NAMES`."""
+
+    def __init__(self, weight: np.ndarray, bias: np.ndarray):
+        """``weight`` (len(NAMES), LEVELS^3), ``bias`` (len(NAMES),)."""
+        if weight.shape != (len(NAMES), LEVELS**3) or bias.shape != (len(NAMES),):
+            raise ValueError(f"colour reader of shape {weight.shape}, {bias.shape}")
+        self.weight, self.bias = weight.astype(np.float32), bias.astype(np.float32)
+
+    def log_probs(self, hists: np.ndarray) -> np.ndarray:
+        """(N, len(NAMES)) log-probabilities of each histogram's colour."""
+        z = _features(hists).numpy() @ self.weight.T + self.bias
+        return z - np.logaddexp.reduce(z, axis=1, keepdims=True)
+
+    def answer_scores(self, hist: np.ndarray, answers: dict[str, int], n: int) -> np.ndarray:
+        """(n,) scores over the answer vocabulary, ``answers`` (name -> index).
+
+        The colours get their log-probabilities, every other answer far less (so that ranks
+        count the colours first).
+        """
+        out = np.full(n, -1e4, np.float32)
+        for name, lp in zip(NAMES, self.log_probs(hist[None])[0], strict=True):
+            out[answers[name]] = lp
+        return out
+
+
+def fit_object_colours(data_dir, dataset: DatasetRecord, size: int) -> ColourReader:
+    """:class:`ColourReader` fit on the train colour questions' expert views at ``size`` px."""
+    hists, labels = [], []
+    k = OUTPUT_STRIDE
+    with Renderer(size) as r:
+        for hid in sorted(dataset["splits"]["train"])[:FIT_HOUSES]:
+            qs = [q for q in dataset["questions"].get(hid, []) if q["type"] in COLOUR_TYPES]
+            if not qs:
+                continue
+            r.load(house_mesh(load_house(house_path(data_dir, dataset, hid))))
+            for q in qs:
+                views = [
+                    r.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False)
+                    for x, y, h in q["expert"]["poses"][-FIT_POSES:]
+                ]
+                rgb = np.stack([v.rgb for v in views])
+                inst = np.stack([v.instance[k // 2 :: k, k // 2 :: k] for v in views])
+                mask = inst == q["target"]["object"] + 1
+                per = [histogram(rgb[i : i + 1], mask[i : i + 1]) for i in range(len(views))]
+                for h in [*per, np.sum(per[-5:], axis=0)]:
+                    if h.sum() >= MIN_PIXELS:
+                        hists.append(h)
+                        labels.append(NAMES.index(q["answer"]))
+    if not hists:
+        raise ValueError(
+            "no train colour question shows its object in the expert's last views: the "
+            "dataset has no colour questions to fit the colour reader on"
+        )
+    x, y = _features(np.stack(hists)), torch.tensor(labels)
+    gen = torch.Generator().manual_seed(0)
+    lin = torch.nn.Linear(x.shape[1], len(NAMES))
+    with torch.no_grad():
+        lin.weight.copy_(torch.randn(lin.weight.shape, generator=gen) * 0.01)
+        lin.bias.zero_()
+    opt = torch.optim.Adam(lin.parameters(), lr=0.05, weight_decay=1e-4)
+    for _ in range(FIT_STEPS):
+        opt.zero_grad()
+        torch.nn.functional.cross_entropy(lin(x), y).backward()
+        opt.step()
+    return ColourReader(lin.weight.detach().numpy(), lin.bias.detach().numpy())
+
+
+def object_colours(data_dir, dataset: DatasetRecord, size: int) -> ColourReader:
+    """:func:`fit_object_colours` of the dataset, cached in its ``cache/`` (made on first use)."""
+    path = Path(data_dir) / "cache" / COLOURS_FILE
+    key = json.dumps(
+        {
+            "dataset": dataset["fingerprint"],
+            "size": size,
+            "levels": LEVELS,
+            "min_pixels": MIN_PIXELS,
+            "fit": [FIT_HOUSES, FIT_POSES, FIT_STEPS],
+        },
+        sort_keys=True,
+    )
+    try:
+        with np.load(path) as z:
+            if str(z["key"]) == key:
+                return ColourReader(z["weight"], z["bias"])
+    except (OSError, KeyError, ValueError):
+        pass
+    reader = fit_object_colours(data_dir, dataset, size)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez(buf, weight=reader.weight, bias=reader.bias, key=np.array(key))
+    atomic_write_bytes(path, buf.getvalue())
+    return reader
+
+
+__all__ = [
+    "COLOUR_TYPES",
+    "ColourReader",
+    "fit_object_colours",
+    "histogram",
+    "object_colours",
+]

@@ -1,0 +1,139 @@
+"""The colour answerer: colour questions answered from the object's own pixels."""
+
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from eqa.data.format import house_path, load_dataset
+from eqa.house.mesh import house_mesh
+from eqa.house.model import load_house
+from eqa.models.cnn import OUTPUT_STRIDE
+from eqa.rollout import colour
+from eqa.sim.agent import N_HEADINGS
+from eqa.sim.render import Renderer
+
+
+def test_the_histogram_counts_the_masked_pixels_in_their_colour_bins():
+    k = OUTPUT_STRIDE
+    rgb = np.zeros((2, 8 * k, 8 * k, 3), np.uint8)
+    rgb[0, :, :] = (255, 0, 0)
+    rgb[1, :, :] = (0, 0, 255)
+    mask = np.zeros((2, 8, 8), bool)
+    mask[0, :2, :3] = True  # 6 red pixels
+    mask[1, 5, 5] = True  # 1 blue one
+    h = colour.histogram(rgb, mask)
+    top = colour.LEVELS - 1
+    assert h.sum() == 7 and h[top * colour.LEVELS**2] == 6 and h[top] == 1
+    with pytest.raises(ValueError, match="does not match"):
+        colour.histogram(rgb, mask[:, :4])
+
+
+def _expert_views(data, ds, split):
+    """(histogram of the target's true pixels in one of the last 5 expert frames, answer) per
+    frame and colour question of ``split``."""
+    out = []
+    k = OUTPUT_STRIDE
+    with Renderer(160) as r:
+        for hid in sorted(ds["splits"][split]):
+            qs = [q for q in ds["questions"].get(hid, []) if q["type"] in colour.COLOUR_TYPES]
+            if not qs:
+                continue
+            r.load(house_mesh(load_house(house_path(data, ds, hid))))
+            for q in qs:
+                views = [
+                    r.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False)
+                    for x, y, h in q["expert"]["poses"][-5:]
+                ]
+                for v in views:
+                    inst = v.instance[None, k // 2 :: k, k // 2 :: k]
+                    hist = colour.histogram(v.rgb[None], inst == q["target"]["object"] + 1)
+                    if hist.sum() >= colour.MIN_PIXELS:
+                        out.append((hist, q["answer"]))
+    return out
+
+
+def test_the_colour_reader_names_the_colour_of_objects_in_houses_it_was_not_fit_on(
+    tiny, tmp_path, monkeypatch
+):
+    data = tmp_path / "data"
+    shutil.copytree(tiny, data, ignore=shutil.ignore_patterns("cache"))
+    ds = load_dataset(data, check_houses=False)
+    reader = colour.object_colours(data, ds, 160)
+    cached = data / "cache" / colour.COLOURS_FILE
+    assert cached.exists() and not list(cached.parent.glob("*.tmp*"))
+    views = _expert_views(data, ds, "test") + _expert_views(data, ds, "val")
+    assert len(views) >= 10
+    hists = np.stack([h for h, _ in views])
+    named = [colour.NAMES[i] for i in reader.log_probs(hists).argmax(1)]
+    right = np.mean([n == a for n, (_, a) in zip(named, views, strict=True)])
+    assert right >= 0.8, right  # the objects' own pixels say their colour
+    answers = ds["vocab"]["answers"]
+    scores = reader.answer_scores(hists[0], answers, len(answers))
+    colours = [answers[n] for n in colour.NAMES]
+    others = np.setdiff1d(np.arange(len(answers)), colours)
+    assert scores[colours].min() > scores[others].max()  # colours rank first
+    assert np.isclose(np.logaddexp.reduce(scores[colours]), 0.0, atol=1e-4)
+
+    calls = []
+    fit = colour.fit_object_colours
+    monkeypatch.setattr(colour, "fit_object_colours", lambda *a: calls.append(a) or fit(*a))
+    again = colour.object_colours(data, ds, 160)  # read back, not refitted
+    assert not calls and np.array_equal(again.weight, reader.weight)
+    monkeypatch.setattr(colour, "FIT_STEPS", 50)  # another recipe: fitted again
+    colour.object_colours(data, ds, 160)
+    assert len(calls) == 1
+
+
+class _Masks:
+    """A stand-in perception whose weak target covers every pixel, or none."""
+
+    def __init__(self, on: bool):
+        self.on = on
+
+    def __call__(self, frames, categories):
+        k = OUTPUT_STRIDE
+        h, w = frames[0].rgb.shape[0] // k, frames[0].rgb.shape[1] // k
+        weak = np.full((len(frames), h, w), self.on)
+        return None, None, None, None, weak
+
+
+def test_the_worker_answers_colour_questions_from_the_masked_pixels_alone(tiny, tiny_run):
+    from eqa.rollout.episodes import HouseJob, RolloutWorker
+
+    ds = load_dataset(tiny, check_houses=False)
+    hid = next(
+        h
+        for h in sorted(ds["splits"]["test"])
+        if {q["type"] for q in ds["questions"].get(h, [])} & set(colour.COLOUR_TYPES)
+    )
+    job = HouseJob(
+        hid, [q["id"] for q in ds["questions"][hid]], ["T10"], ["Forward-only", "ShortestPath+VQA"]
+    )
+    args = (tiny, str(tiny_run / "cnn.pt"), str(tiny_run / "vqa.pt"), {})
+    plain = RolloutWorker(*args).run_house(job)[0]
+    types = {q["id"]: q["type"] for q in ds["questions"][hid]}
+    answers = ds["vocab"]["answers"]
+    colours = [answers[n] for n in colour.NAMES]
+    for on in (True, False):
+        w = RolloutWorker(*args, colour_answer=True)
+        w._perceptions["Modular-CNN"] = _Masks(on)
+        got = w.run_house(job)[0]
+        changed = 0
+        for a, b in zip(plain, got, strict=True):
+            assert (a.question, a.row) == (b.question, b.row)
+            asked = types[a.question] in colour.COLOUR_TYPES and a.row == "Forward-only"
+            if asked and on:  # read off the frames: only colours are in the running
+                changed += 1
+                assert b.scores[colours].min() > np.delete(b.scores, colours).max()
+            else:  # not a colour question, the expert's row, or no pixels: the VQA's answer
+                assert np.array_equal(a.scores, b.scores)
+        assert changed == (sum(types[e.question] in colour.COLOUR_TYPES for e in plain) // 2 * on)
+
+
+def test_the_table_refuses_the_colour_answerer_without_a_perception_network(tiny, tiny_run):
+    from eqa.evaluate.nav import eval_nav
+
+    with pytest.raises(FileNotFoundError, match="--colour-answerer"):
+        eval_nav(tiny, tiny_run, "test", rows=["Forward-only"], colour_answerer=True, workers=1)
