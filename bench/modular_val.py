@@ -37,6 +37,7 @@ from eqa.evaluate.nav import aggregate
 from eqa.house.catalog import SEMANTIC_ID
 from eqa.models.checkpoint import load_answerer, load_perception
 from eqa.models.cnn import Encoder
+from eqa.models.perception import FlipAverage
 from eqa.models.vqa import predict_answers
 from eqa.rollout import modular
 from eqa.rollout.episodes import HouseJob
@@ -148,6 +149,11 @@ def main() -> None:
         " (bench/perception_detect.py --calibrate)",
     )
     ap.add_argument("--nav-vqa", help="a vqa-nav.pt: the same episodes answered by it too")
+    ap.add_argument(
+        "--flip",
+        action="store_true",
+        help="Modular-CNN's network averaged over each frame and its mirror (FlipAverage)",
+    )
     args = ap.parse_args()
     w = worker(args)
     ds = w.dataset
@@ -160,6 +166,10 @@ def main() -> None:
     for kind, v in runs:
         before = patch(v) if kind == "set" else {}
         w._perceptions.pop(args.row, None)
+        if args.flip and args.row == "Modular-CNN":
+            net = w.perception(args.row)
+            if not isinstance(net.model, FlipAverage):
+                net.model = FlipAverage(net.model)
         swapped = args.seg or args.depth_from != "net" or args.floor_from != "net"
         swapped = swapped or args.depth_error != 1.0
         if swapped and args.row == "Modular-CNN":

@@ -30,6 +30,7 @@ from eqa.data.cache import build_frames
 from eqa.data.format import load_dataset
 from eqa.models.checkpoint import load_perception
 from eqa.models.cnn import OUTPUT_STRIDE
+from eqa.models.perception import FlipAverage
 from eqa.rollout.modular import FIRST_OBJECT
 from eqa.train.cnn import DEPTH_CLIP
 
@@ -58,6 +59,9 @@ def main() -> None:
     ap.add_argument("--data", default="data/eqa-v1")
     ap.add_argument("--near", action="store_true", help="frames that keep their random heading")
     ap.add_argument("--by-prediction", action="store_true", help="truth per predicted band too")
+    ap.add_argument(
+        "--flip", action="store_true", help="also each network averaged with the mirrored frame"
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     data = Path(args.data)
@@ -65,8 +69,10 @@ def main() -> None:
     name = "depth_val_160_1000" + ("_near" if args.near else "")  # not a training run's cache
     arrays = build_frames(data, ds, "val", 1000, 160, 1, data / "cache" / name, None, 0.0,
                           1.0 if args.near else 0.0)  # fmt: skip
-    for ck in args.ckpt:
-        err, true, obj = errors(load_perception(ck).eval(), arrays)
+    nets = [(ck, load_perception(ck).eval()) for ck in args.ckpt]
+    nets += [(f"{ck} (flip)", FlipAverage(n)) for ck, n in nets if args.flip]
+    for ck, net in nets:
+        err, true, obj = errors(net, arrays)
         print(f"{ck} on {name}")
         print(f"  {'band':8s} {'pixels':>8s} {'bias':>7s} {'abs':>6s} {'rel':>7s}"
               f" | objects {'pixels':>7s} {'bias':>7s} {'abs':>6s} {'rel':>7s}")  # fmt: skip

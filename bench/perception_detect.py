@@ -33,6 +33,7 @@ from eqa.fileio import atomic_write_text
 from eqa.house.catalog import SEMANTIC_ID, SEMANTIC_NAMES
 from eqa.models.checkpoint import load_perception
 from eqa.models.cnn import OUTPUT_STRIDE
+from eqa.models.perception import FlipAverage
 from eqa.rollout.modular import (
     CNN_CONFIDENCE,
     calibrate_thresholds,
@@ -56,6 +57,9 @@ def main() -> None:
     ap.add_argument("--calibrate", help="write the best F-beta thresholds here (JSON)")
     ap.add_argument("--beta", type=float, default=1.0)
     ap.add_argument("--per-category", action="store_true")
+    ap.add_argument(
+        "--flip", action="store_true", help="also each network averaged with the mirrored frame"
+    )
     args = ap.parse_args()
     found = [args.frames] if args.frames else sorted(glob.glob(f"{args.data}/cache/frames_val_*"))
     if not found:
@@ -72,8 +76,9 @@ def main() -> None:
     truth = full[:, cats]
     print(f"{found[0]}: {len(rgb)} frames, {len(cats)} question categories")
     named = json.loads(open(args.thresholds).read()) if args.thresholds else {}
-    for path in args.checkpoints:
-        net = load_perception(path)
+    nets = [(p, load_perception(p)) for p in args.checkpoints]
+    nets += [(f"{p} (flip)", FlipAverage(n)) for p, n in nets if args.flip]
+    for path, net in nets:
         scores = detection_scores(net, rgb)
         thresholds = {SEMANTIC_ID[k]: t for k, t in named.items()}
         if args.calibrate:

@@ -898,3 +898,25 @@ def test_with_best_view_the_agent_goes_back_to_its_best_frame_before_time_runs_o
     north = N_HEADINGS // 4
     assert action(27, heading=north) == TURN_LEFT
     assert action(26, heading=north) == TURN_RIGHT
+
+
+def test_flip_average_answers_a_frame_and_its_mirror_alike():
+    import pytest
+    import torch
+
+    from eqa.models.perception import FlipAverage, PerceptionNet
+
+    torch.manual_seed(0)
+    net = PerceptionNet(5).eval()
+    both = FlipAverage(net)
+    frame = torch.rand(2, 3, 80, 80)
+    with torch.no_grad():
+        a, b = both(frame), both(frame.flip(-1))
+        plain, mirrored = net(frame), net(frame.flip(-1))
+    for k in ("seg", "depth", "rgb"):
+        assert a[k].shape == plain[k].shape
+        assert torch.allclose(a[k], b[k].flip(-1), atol=1e-6)  # the mirror's outputs, mirrored
+        assert torch.allclose(a[k], (plain[k] + mirrored[k].flip(-1)) / 2, atol=1e-6)
+    assert not torch.allclose(a["seg"], plain["seg"], atol=1e-3)  # an average, not the frame's
+    with pytest.raises(ValueError, match="multiple of"):
+        both(torch.rand(1, 3, 80, 79))

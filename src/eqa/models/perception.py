@@ -111,3 +111,25 @@ class PerceptionNet(nn.Module):
             "depth": F.softplus(self.depth(y)).squeeze(1),
             "rgb": torch.sigmoid(self.rgb(y)),
         }
+
+
+class FlipAverage(nn.Module):
+    """A perception network's outputs averaged with those of the mirrored frame.
+
+    The frame and its left-right mirror run as one batch; the mirror's outputs are flipped
+    back (an output column covers whole input columns, since the width is a multiple of
+    ``OUTPUT_STRIDE``) and averaged with the frame's: segmentation logits, depth and RGB.
+    Test-time augmentation at twice the network's cost per frame.
+    """
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, rgb: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The wrapped network's outputs, each the mean over the frame and its mirror."""
+        if rgb.shape[-1] % OUTPUT_STRIDE:
+            raise ValueError(f"frame width {rgb.shape[-1]} is not a multiple of {OUTPUT_STRIDE}")
+        n = rgb.shape[0]
+        out = self.model(torch.cat([rgb, rgb.flip(-1)]))
+        return {k: (v[:n] + v[n:].flip(-1)) / 2 for k, v in out.items()}
