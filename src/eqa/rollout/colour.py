@@ -106,13 +106,16 @@ def fit_object_colours(data_dir, dataset: DatasetRecord, size: int) -> ColourRea
                 continue
             r.load(house_mesh(load_house(house_path(data_dir, dataset, hid))))
             for q in qs:
+                obj = q["target"]["object"]
+                if obj is None:
+                    continue
                 views = [
                     r.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False)
                     for x, y, h in q["expert"]["poses"][-FIT_POSES:]
                 ]
                 rgb = np.stack([v.rgb for v in views])
                 inst = np.stack([v.instance[k // 2 :: k, k // 2 :: k] for v in views])
-                mask = inst == q["target"]["object"] + 1
+                mask = np.equal(inst, obj + 1)
                 per = [histogram(rgb[i : i + 1], mask[i : i + 1]) for i in range(len(views))]
                 for h in [*per, np.sum(per[-5:], axis=0)]:
                     if h.sum() >= MIN_PIXELS:

@@ -538,9 +538,11 @@ class RolloutWorker:
         net = self.perception("Modular-CNN")
         answers = self.dataset["vocab"]["answers"]
         for k in own:
+            name = question_category(runs[k].q["program"])
+            if name not in SEMANTIC_ID:
+                continue
             views = _colour_views(self.renderer, last[k])
-            cat = SEMANTIC_ID[question_category(runs[k].q["program"])]
-            weak = net(views, [cat] * len(views))[4]
+            weak = net(views, [SEMANTIC_ID[name]] * len(views))[4]
             h = histogram(np.stack([v.rgb for v in views]), weak)
             if h.sum() >= COLOUR_MIN_PIXELS:
                 scores[k] = self._colour_reader.answer_scores(h, answers, scores.shape[1])
