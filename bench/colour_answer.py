@@ -8,15 +8,18 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
 A colour question ("what color is the sofa?", "... in the bedroom?") asks for the colour of an
 object the agent may have in view. Instead of the VQA's answer from the CNN's features, this
 answerer takes the pixels of the 5 answer frames that the modular navigator's perception network
-gives the question's category (probability 0.5, as Modular-CNN's target), bins their RGB (8
-levels a channel) and reads the colour off a logistic regression fit on the expert's views of
-train colour questions (the same network's masks; nothing from the simulator at answer time).
-Where the frames hold fewer than ``--min-pixels`` such pixels it keeps the VQA's answer.
+gives the question's category (by default the weak target, probability 0.2; ``--mask target``:
+``--confidence``, 0.5) and names their colour with :mod:`eqa.rollout.colour`'s reader (fit on
+the target's true pixels in the train houses' expert views; ``--fit-on net``: a regression fit
+here on the network's own masks of those views). Where the frames hold fewer than
+``--min-pixels`` such pixels it keeps the VQA's answer. ``eqa eval nav --colour-answerer`` is the
+default variant.
 
-Prints the classifier's accuracy on held-out train questions, then per row and spawn of the val
-houses ``A:B`` the accuracy over all questions with the VQA alone and with colours answered so
-(and with ``--nav-vqa``, the same for that answerer), the accuracy on colour questions alone,
-and the share of colour episodes whose frames were masked enough to answer. One core.
+Prints (for ``--fit-on net``) the classifier's accuracy on held-out train houses, then per row
+and spawn of the val houses ``A:B`` the accuracy over all questions with the VQA alone and with
+colours answered so (and with ``--nav-vqa``, the same for that answerer), the accuracy on colour
+questions alone, and the share of colour episodes whose frames were masked enough to answer.
+One core.
 """
 
 from __future__ import annotations
@@ -30,10 +33,12 @@ import numpy as np
 import torch
 
 from eqa.evaluate.nav import aggregate
-from eqa.house.catalog import COLORS, SEMANTIC_ID
+from eqa.house.catalog import SEMANTIC_ID
 from eqa.models.checkpoint import load_answerer, load_perception
-from eqa.models.cnn import OUTPUT_STRIDE, Encoder
+from eqa.models.cnn import Encoder
 from eqa.models.vqa import predict_answers
+from eqa.rollout import colour
+from eqa.rollout.colour import COLOUR_TYPES, NAMES, features, histogram
 from eqa.rollout.episodes import HouseJob
 from eqa.rollout.modular import PERCEPTION_CKPT, CnnPerception, question_category
 from eqa.sim.agent import N_HEADINGS
@@ -41,29 +46,12 @@ from eqa.train.vqa_nav import stack_episodes
 from modular_common import parser, val_houses, worker
 
 LEARNED = {"LSTM+Q-PPO": "lstm-q-ppo", "LSTM+Q-PPO+Look": "lstm-q-ppo", "LSTM+Q": "lstm-q"}
-COLOUR_TYPES = ("color", "color_room")
-LEVELS = 8  # RGB bins a channel
-NAMES = sorted(COLORS)
 MASKS = ("target", "weak")
 
 
-def hist(frames: list, mask: np.ndarray) -> np.ndarray:
-    """(LEVELS**3,) counts of the masked pixels' RGB over the frames (mask at the net's stride)."""
-    k = OUTPUT_STRIDE
-    rgb = np.stack([f.rgb for f in frames])[:, k // 2 :: k, k // 2 :: k]
-    pix = rgb[mask].astype(np.int64) * LEVELS // 256
-    idx = (pix[:, 0] * LEVELS + pix[:, 1]) * LEVELS + pix[:, 2]
-    return np.bincount(idx, minlength=LEVELS**3).astype(np.float32)
-
-
-def features(h: np.ndarray) -> torch.Tensor:
-    """Histograms (N, B) -> square roots of their shares (the Hellinger map)."""
-    h = torch.as_tensor(h, dtype=torch.float32)
-    return (h / h.sum(1, keepdim=True).clamp(min=1)).sqrt()
-
-
 def fit(x: torch.Tensor, y: torch.Tensor, steps: int = 600) -> torch.nn.Linear:
-    """A multinomial logistic regression, full-batch Adam with a little weight decay."""
+    """A multinomial logistic regression, full-batch Adam with a little weight decay (the
+    network's-mask variant; the true-pixel one is eqa.rollout.colour's own fit)."""
     torch.manual_seed(0)
     lin = torch.nn.Linear(x.shape[1], len(NAMES))
     opt = torch.optim.Adam(lin.parameters(), lr=0.05, weight_decay=1e-4)
@@ -72,6 +60,11 @@ def fit(x: torch.Tensor, y: torch.Tensor, steps: int = 600) -> torch.nn.Linear:
         torch.nn.functional.cross_entropy(lin(x), y).backward()
         opt.step()
     return lin
+
+
+def hist(frames: list, mask: np.ndarray) -> np.ndarray:
+    """:func:`eqa.rollout.colour.histogram` of frames (render results)."""
+    return histogram(np.stack([f.rgb for f in frames]), mask)
 
 
 def render(w, poses, semantic: bool = False) -> list:
@@ -92,14 +85,14 @@ def main() -> None:
     ap.add_argument(
         "--mask",
         choices=MASKS,
-        default="target",
+        default="weak",
         help="the pixels read: the target (--confidence) or the weak target (probability 0.2)",
     )
     ap.add_argument("--nav-vqa", help="a vqa-nav.pt: the same episodes answered by it too")
     ap.add_argument(
         "--fit-on",
         choices=("net", "true"),
-        default="net",
+        default="true",
         help="fit on the network's mask of the category, or the target object's true pixels",
     )
     ap.add_argument("--save", help="pickle the val episodes and their histograms here")
@@ -112,41 +105,47 @@ def main() -> None:
     answers = ds["vocab"]["answers"]
     net = CnnPerception(load_perception(Path(args.ckpt) / PERCEPTION_CKPT), args.confidence)
 
-    # 1. fit on the expert's last views of train colour questions (each of the last 10 poses
-    # alone, and the last 5 together, as the answerer reads them)
+    # 1. the colour reader: eqa.rollout.colour's (true pixels), or one fit here on the
+    # network's masks of the expert's last views of train colour questions (each of the last 10
+    # poses alone, and the last 5 together, as the answerer reads them)
     t0 = time.perf_counter()
-    xs, ys, groups = [], [], []
-    for hid in sorted(ds["splits"]["train"])[: args.train_houses]:
-        qs = [q for q in ds["questions"].get(hid, []) if q["type"] in COLOUR_TYPES]
-        if not qs:
-            continue
-        w.renderer.load(w.house(hid)[3])
-        for q in qs:
-            cat = SEMANTIC_ID[question_category(q["program"])]
-            poses = q["expert"]["poses"][-10:]
-            frames = render(w, poses, semantic=args.fit_on == "true")
-            if args.fit_on == "true":  # the object's own pixels, from the instance render
-                k = OUTPUT_STRIDE
-                inst = np.stack([f.instance[k // 2 :: k, k // 2 :: k] for f in frames])
-                mask = inst == q["target"]["object"] + 1
-            else:
+    if args.fit_on == "true":
+        reader = colour.object_colours(args.data, ds, w.size)
+        print(f"eqa.rollout.colour's reader ({time.perf_counter() - t0:.0f} s)")
+
+        def name(h: np.ndarray) -> str:
+            return NAMES[int(reader.log_probs(h[None]).argmax())]
+    else:
+        xs, ys, groups = [], [], []
+        for hid in sorted(ds["splits"]["train"])[: args.train_houses]:
+            qs = [q for q in ds["questions"].get(hid, []) if q["type"] in COLOUR_TYPES]
+            if not qs:
+                continue
+            w.renderer.load(w.house(hid)[3])
+            for q in qs:
+                cat = SEMANTIC_ID[question_category(q["program"])]
+                frames = render(w, q["expert"]["poses"][-10:])
                 mask = net(frames, [cat] * len(frames))[1 if args.mask == "target" else 4]
-            per = [hist([f], m[None]) for f, m in zip(frames, mask, strict=True)]
-            for h in [*per, np.sum(per[-5:], axis=0)]:
-                if h.sum() >= args.min_pixels:
-                    xs.append(h)
-                    ys.append(NAMES.index(q["answer"]))
-                    groups.append(hid)
-    x, y = features(np.stack(xs)), torch.tensor(ys)
-    held = np.isin(groups, sorted(set(groups))[::5])  # every fifth house held out
-    lin = fit(x[~held], y[~held])
-    with torch.no_grad():
-        acc = (lin(x[held]).argmax(1) == y[held]).float().mean().item()
-    lin = fit(x, y)
-    print(
-        f"fit on {len(xs)} masked views of {len(set(groups))} train houses"
-        f" ({time.perf_counter() - t0:.0f} s); held-out houses' accuracy {100 * acc:.1f}%"
-    )
+                per = [hist([f], m[None]) for f, m in zip(frames, mask, strict=True)]
+                for h in [*per, np.sum(per[-5:], axis=0)]:
+                    if h.sum() >= args.min_pixels:
+                        xs.append(h)
+                        ys.append(NAMES.index(q["answer"]))
+                        groups.append(hid)
+        x, y = features(np.stack(xs)), torch.tensor(ys)
+        held = np.isin(groups, sorted(set(groups))[::5])  # every fifth house held out
+        lin = fit(x[~held], y[~held])
+        with torch.no_grad():
+            acc = (lin(x[held]).argmax(1) == y[held]).float().mean().item()
+        lin = fit(x, y)
+        print(
+            f"fit on {len(xs)} masked views of {len(set(groups))} train houses"
+            f" ({time.perf_counter() - t0:.0f} s); held-out houses' accuracy {100 * acc:.1f}%"
+        )
+
+        def name(h: np.ndarray) -> str:
+            with torch.no_grad():
+                return NAMES[int(lin(features(h[None])).argmax())]
 
     # 2. val episodes, answered both ways
     nav = None
@@ -182,12 +181,11 @@ def main() -> None:
             e.record = {}
         with open(args.save, "wb") as f:
             pickle.dump((eps, hists, nav_scores if nav is not None else None), f)
-    colour = {}
+    read = {}  # episode -> the colour's answer index
     for k, both in hists.items():
         h = both[MASKS.index(args.mask)]
         if h.sum() >= args.min_pixels:
-            with torch.no_grad():
-                colour[id(eps[k])] = answers[NAMES[int(lin(features(h[None])).argmax())]]
+            read[id(eps[k])] = answers[name(h)]
     answerers = [("paper VQA", [e.scores for e in eps])]
     if nav is not None:
         answerers.append((args.nav_vqa, list(nav_scores)))
@@ -197,16 +195,16 @@ def main() -> None:
             e.scores = np.asarray(s)
         before = aggregate(eps, types)
         for e in eps:
-            if id(e) in colour:
+            if id(e) in read:
                 e.scores = np.full_like(e.scores, -1e9)
-                e.scores[colour[id(e)]] = 0.0
+                e.scores[read[id(e)]] = 0.0
         after = aggregate(eps, types)
         for r in rows:
             cells = []
             for sp in args.spawns.split(","):
                 mine = [e for e in eps if e.row == r and e.spawn == sp]
                 col = [e for e in mine if types[e.question] in COLOUR_TYPES]
-                share = np.mean([id(e) in colour for e in col]) if col else float("nan")
+                share = np.mean([id(e) in read for e in col]) if col else float("nan")
                 acc = [100 * t["rows"][r][sp]["accuracy"] for t in (before, after)]
                 per = [
                     "/".join(

@@ -61,7 +61,7 @@ def test_the_colour_reader_names_the_colour_of_objects_in_houses_it_was_not_fit_
     shutil.copytree(tiny, data, ignore=shutil.ignore_patterns("cache"))
     ds = load_dataset(data, check_houses=False)
     reader = colour.object_colours(data, ds, 160)
-    cached = data / "cache" / colour.COLOURS_FILE
+    cached = data / "cache" / colour.COLOURS_FILE.format(size=160)
     assert cached.exists() and not list(cached.parent.glob("*.tmp*"))
     views = _expert_views(data, ds, "test") + _expert_views(data, ds, "val")
     assert len(views) >= 10
@@ -81,6 +81,7 @@ def test_the_colour_reader_names_the_colour_of_objects_in_houses_it_was_not_fit_
     monkeypatch.setattr(colour, "fit_object_colours", lambda *a: calls.append(a) or fit(*a))
     again = colour.object_colours(data, ds, 160)  # read back, not refitted
     assert not calls and np.array_equal(again.weight, reader.weight)
+    assert colour.cache_key(ds, 160) != colour.cache_key(ds, 128)  # a size of its own
     monkeypatch.setattr(colour, "FIT_STEPS", 50)  # another recipe: fitted again
     colour.object_colours(data, ds, 160)
     assert len(calls) == 1
@@ -108,16 +109,16 @@ def test_the_worker_answers_colour_questions_from_the_masked_pixels_alone(tiny, 
         for h in sorted(ds["splits"]["test"])
         if {q["type"] for q in ds["questions"].get(h, [])} & set(colour.COLOUR_TYPES)
     )
-    job = HouseJob(
-        hid, [q["id"] for q in ds["questions"][hid]], ["T10"], ["Forward-only", "ShortestPath+VQA"]
-    )
+    rows = ["Forward-only", "Question-only", "ShortestPath+VQA"]
+    job = HouseJob(hid, [q["id"] for q in ds["questions"][hid]], ["T10"], rows)
     args = (tiny, str(tiny_run / "cnn.pt"), str(tiny_run / "vqa.pt"), {})
-    plain = RolloutWorker(*args).run_house(job)[0]
+    blind = str(tiny_run / "blind.pt")
+    plain = RolloutWorker(*args, blind_ckpt=blind).run_house(job)[0]
     types = {q["id"]: q["type"] for q in ds["questions"][hid]}
     answers = ds["vocab"]["answers"]
     colours = [answers[n] for n in colour.NAMES]
     for on in (True, False):
-        w = RolloutWorker(*args, colour_answer=True)
+        w = RolloutWorker(*args, blind_ckpt=blind, colour_answer=True)
         w._perceptions["Modular-CNN"] = _Masks(on)
         got = w.run_house(job)[0]
         changed = 0
@@ -127,9 +128,62 @@ def test_the_worker_answers_colour_questions_from_the_masked_pixels_alone(tiny, 
             if asked and on:  # read off the frames: only colours are in the running
                 changed += 1
                 assert b.scores[colours].min() > np.delete(b.scores, colours).max()
-            else:  # not a colour question, the expert's row, or no pixels: the VQA's answer
+            else:  # not a colour question, the expert's or the blind row, or no pixels
                 assert np.array_equal(a.scores, b.scores)
-        assert changed == (sum(types[e.question] in colour.COLOUR_TYPES for e in plain) // 2 * on)
+        asked = sum(types[e.question] in colour.COLOUR_TYPES for e in plain if e.row == rows[0])
+        assert changed == asked * on and asked > 0
+
+
+class _TrueCategory:
+    """A stand-in perception whose weak target is the semantic render's category."""
+
+    def __call__(self, frames, categories):
+        k = OUTPUT_STRIDE
+        weak = np.stack(
+            [
+                f.category[k // 2 :: k, k // 2 :: k] == c
+                for f, c in zip(frames, categories, strict=True)
+            ]
+        )
+        return None, None, None, None, weak
+
+
+def test_the_worker_reads_the_colour_of_the_question_s_object_in_its_answer_frames(
+    tiny, tiny_run, monkeypatch
+):
+    from types import SimpleNamespace
+
+    from eqa.rollout import episodes
+    from eqa.rollout.episodes import RolloutWorker
+
+    # frames with their semantic render, so that the stand-in masks the true category
+    def semantic_views(renderer, poses):
+        return [
+            renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False) for x, y, h in poses
+        ]
+
+    monkeypatch.setattr(episodes, "_colour_views", semantic_views)
+    ds = load_dataset(tiny, check_houses=False)
+    w = RolloutWorker(
+        tiny, str(tiny_run / "cnn.pt"), str(tiny_run / "vqa.pt"), {}, colour_answer=True
+    )
+    w._perceptions["Modular-CNN"] = _TrueCategory()
+    answers = ds["vocab"]["answers"]
+    right = []
+    for hid in sorted(ds["splits"]["test"]) + sorted(ds["splits"]["val"]):
+        qs = [q for q in ds["questions"].get(hid, []) if q["type"] in colour.COLOUR_TYPES]
+        if not qs:
+            continue
+        w.renderer.load(w.house(hid)[3])
+        runs = [SimpleNamespace(q=q, row="Forward-only") for q in qs]
+        last = [q["expert"]["poses"][-5:] for q in qs]  # the expert's view of the object
+        scores = np.zeros((len(qs), len(answers)), np.float32)
+        w._read_colours(runs, last, scores)
+        read = scores.any(1)
+        for s, q, r in zip(scores, qs, read, strict=True):
+            if r:
+                right.append(int(s.argmax()) == answers[q["answer"]])
+    assert len(right) >= 5 and np.mean(right) >= 0.7, right
 
 
 def test_the_table_refuses_the_colour_answerer_without_a_perception_network(tiny, tiny_run):

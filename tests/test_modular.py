@@ -128,6 +128,10 @@ def test_perception_trains_and_drives_the_modular_cnn_row(tiny, tiny_run, tmp_pa
     res = eval_nav(tiny, run, "test", rows=["Modular-CNN"], workers=1)
     cells = res["rows"]["Modular-CNN"]
     assert set(cells) == {"T10", "T30", "T50"} and all(c["episodes"] > 0 for c in cells.values())
+    # With it the colour answerer runs too: the table says so, and its reader is cached.
+    res = eval_nav(tiny, run, "test", rows=["Forward-only"], workers=2, colour_answerer=True)
+    assert "colour" in res["answerers"] and any("colour questions" in n for n in res["notes"])
+    assert list((tiny / "cache").glob("object_colours_*.npz"))
 
 
 def test_cnn_perception_marks_the_target_only_where_the_network_is_confident():

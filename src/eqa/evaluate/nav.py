@@ -64,6 +64,8 @@ from eqa.models.cnn import Encoder
 from eqa.parallel import default_workers, imap
 from eqa.progress import silent
 from eqa.rollout.agents import QUESTION_ONLY
+from eqa.rollout.colour import cache_key as colour_cache_key
+from eqa.rollout.colour import object_colours
 from eqa.rollout.episodes import VISIBLE_SHARE, Episode, HouseJob, RolloutWorker
 from eqa.rollout.look import LOOK_SUFFIX
 from eqa.rollout.modular import MODULAR_ROWS, PERCEPTION_CKPT
@@ -322,13 +324,19 @@ def eval_nav(
                 f"with `eqa train perception --run {ckpt_dir}`, or leave that row out"
             )
         load_perception(perception)
+    colour_key = None
     if colour_answerer:
         if not perception.exists():
             raise FileNotFoundError(
                 f"{perception}: missing (the colour answerer masks the object with it); train "
                 f"it with `eqa train perception --run {ckpt_dir}`, or leave out --colour-answerer"
             )
-        load_perception(perception)
+        if "Modular-CNN" not in wanted:
+            load_perception(perception)
+        # Fit (or read) the colour reader here, once, before the workers read its cache.
+        size = load_encoder(ckpt_dir / "cnn.pt")[1]["config"]["size"]
+        object_colours(data_dir, dataset, size)
+        colour_key = colour_cache_key(dataset, size)
     if QUESTION_ONLY in wanted:
         if not blind.exists():
             raise FileNotFoundError(
@@ -403,7 +411,9 @@ def eval_nav(
     n_workers = workers or default_workers()
     # HumanNav's replays are not kept: the demonstrations may change between runs.
     store = (
-        None if resume_dir is None else _table_store(resume_dir, dataset, split, worker, perception)
+        None
+        if resume_dir is None
+        else _table_store(resume_dir, dataset, split, worker, perception, colour_key)
     )
     stored = [
         store.get(job.house, job) if store is not None and k not in human else None
@@ -498,11 +508,14 @@ def eval_nav(
     return out
 
 
-def _table_store(resume_dir, dataset, split: str, worker: dict, perception: Path) -> JobStore:
+def _table_store(
+    resume_dir, dataset, split: str, worker: dict, perception: Path, colour_key: str | None = None
+) -> JobStore:
     """The :class:`~eqa.fileio.JobStore` of a table's finished houses in ``resume_dir``.
 
-    Its key: the dataset (whose fingerprint pins every house file), the split, and the bytes of
-    every checkpoint by its role (so that a run folder reached by another path still resumes).
+    Its key: the dataset (whose fingerprint pins every house file), the split, the bytes of
+    every checkpoint by its role (so that a run folder reached by another path still resumes)
+    and, with the colour answerer, its reader's recipe (``colour_key``).
     """
     roles = {"cnn": worker["cnn_ckpt"], "vqa": worker["vqa_ckpt"]}
     roles |= {f"row {r}": f for r, f in worker["navigators"].items()}
@@ -514,8 +527,8 @@ def _table_store(resume_dir, dataset, split: str, worker: dict, perception: Path
         "split": split,
         "checkpoints": {role: file_digest(f) for role, f in roles.items() if f is not None},
     }
-    if worker.get("colour_answer"):
-        spec["colour_answer"] = True
+    if colour_key is not None:  # colours read off the object, by this reader
+        spec["colour_answer"] = colour_key
     return JobStore(Path(resume_dir) / TABLE_EPISODES, spec)
 
 

@@ -8,7 +8,9 @@ the question's category in those frames, at the weak target's probability
 (:data:`~eqa.rollout.modular.FALLBACK_CONFIDENCE`). Their RGB values are binned
 (:data:`LEVELS` a channel) and a multinomial logistic regression on the square roots of the
 bins' shares names the colour (:class:`ColourReader`). Where the frames hold fewer than
-:data:`MIN_PIXELS` such pixels, the VQA's answer stands.
+:data:`MIN_PIXELS` such pixels (a frame repeated among the 5 counts again, as it does for
+the VQA), the VQA's answer stands. For a colour-room question ("... in the bedroom?") the mask
+holds every object of the category in view, whichever room it stands in.
 
 The regression is fit (:func:`fit_object_colours`) on the expert's last views of the colour
 questions of the first :data:`FIT_HOUSES` train houses, each of the last 10 frames alone and the
@@ -28,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from eqa.data.format import DatasetRecord, house_path
 from eqa.fileio import atomic_write_bytes
@@ -45,7 +48,8 @@ MIN_PIXELS = 12  # masked pixels (perception's resolution) over the 5 frames to 
 FIT_HOUSES = 150  # train houses whose colour questions it is fit on
 FIT_POSES = 10  # the expert path's last poses, each a view alone (and the last 5 together)
 FIT_STEPS = 600  # full-batch Adam steps
-COLOURS_FILE = "object_colours.npz"
+FIT_LR, FIT_DECAY = 0.05, 1e-4
+COLOURS_FILE = "object_colours_{size}.npz"  # per render size
 
 
 def histogram(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -63,7 +67,7 @@ def histogram(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.bincount(idx, minlength=LEVELS**3).astype(np.float32)
 
 
-def _features(hists: np.ndarray) -> torch.Tensor:
+def features(hists: np.ndarray) -> torch.Tensor:
     """Histograms (N, B) -> the square roots of their shares (N, B)."""
     h = torch.as_tensor(np.asarray(hists, np.float32))
     return (h / h.sum(1, keepdim=True).clamp(min=1.0)).sqrt()
@@ -80,7 +84,7 @@ class ColourReader:
 
     def log_probs(self, hists: np.ndarray) -> np.ndarray:
         """(N, len(NAMES)) log-probabilities of each histogram's colour."""
-        z = _features(hists).numpy() @ self.weight.T + self.bias
+        z = features(hists).numpy() @ self.weight.T + self.bias
         return z - np.logaddexp.reduce(z, axis=1, keepdims=True)
 
     def answer_scores(self, hist: np.ndarray, answers: dict[str, int], n: int) -> np.ndarray:
@@ -126,33 +130,43 @@ def fit_object_colours(data_dir, dataset: DatasetRecord, size: int) -> ColourRea
             "no train colour question shows its object in the expert's last views: the "
             "dataset has no colour questions to fit the colour reader on"
         )
-    x, y = _features(np.stack(hists)), torch.tensor(labels)
-    gen = torch.Generator().manual_seed(0)
-    lin = torch.nn.Linear(x.shape[1], len(NAMES))
-    with torch.no_grad():
-        lin.weight.copy_(torch.randn(lin.weight.shape, generator=gen) * 0.01)
-        lin.bias.zero_()
-    opt = torch.optim.Adam(lin.parameters(), lr=0.05, weight_decay=1e-4)
-    for _ in range(FIT_STEPS):
-        opt.zero_grad()
-        torch.nn.functional.cross_entropy(lin(x), y).backward()
-        opt.step()
-    return ColourReader(lin.weight.detach().numpy(), lin.bias.detach().numpy())
+    x, y = features(np.stack(hists)), torch.tensor(labels)
+    gen = torch.Generator().manual_seed(0)  # its own generator: the global one is not touched
+    weight = (torch.randn((len(NAMES), x.shape[1]), generator=gen) * 0.01).requires_grad_()
+    bias = torch.zeros(len(NAMES), requires_grad=True)
+    opt = torch.optim.Adam([weight, bias], lr=FIT_LR, weight_decay=FIT_DECAY)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the same sums whichever process fits it
+    try:
+        for _ in range(FIT_STEPS):
+            opt.zero_grad()
+            torch.nn.functional.cross_entropy(F.linear(x, weight, bias), y).backward()
+            opt.step()
+    finally:
+        torch.set_num_threads(threads)
+    return ColourReader(weight.detach().numpy(), bias.detach().numpy())
+
+
+def cache_key(dataset: DatasetRecord, size: int) -> str:
+    """What :func:`fit_object_colours` depends on, as the cache's (and a resumed table's) key."""
+    return json.dumps(
+        {
+            "dataset": dataset["fingerprint"],
+            "size": size,
+            "stride": OUTPUT_STRIDE,
+            "names": NAMES,
+            "levels": LEVELS,
+            "min_pixels": MIN_PIXELS,
+            "fit": [FIT_HOUSES, FIT_POSES, FIT_STEPS, FIT_LR, FIT_DECAY, "sqrt", "randn 0.01"],
+        },
+        sort_keys=True,
+    )
 
 
 def object_colours(data_dir, dataset: DatasetRecord, size: int) -> ColourReader:
     """:func:`fit_object_colours` of the dataset, cached in its ``cache/`` (made on first use)."""
-    path = Path(data_dir) / "cache" / COLOURS_FILE
-    key = json.dumps(
-        {
-            "dataset": dataset["fingerprint"],
-            "size": size,
-            "levels": LEVELS,
-            "min_pixels": MIN_PIXELS,
-            "fit": [FIT_HOUSES, FIT_POSES, FIT_STEPS],
-        },
-        sort_keys=True,
-    )
+    path = Path(data_dir) / "cache" / COLOURS_FILE.format(size=size)
+    key = cache_key(dataset, size)
     try:
         with np.load(path) as z:
             if str(z["key"]) == key:
@@ -170,6 +184,8 @@ def object_colours(data_dir, dataset: DatasetRecord, size: int) -> ColourReader:
 __all__ = [
     "COLOUR_TYPES",
     "ColourReader",
+    "cache_key",
+    "features",
     "fit_object_colours",
     "histogram",
     "object_colours",

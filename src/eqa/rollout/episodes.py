@@ -524,7 +524,8 @@ class RolloutWorker:
 
         The object's pixels are those the perception network gives the question's category at
         the weak target's probability; with at least :data:`~eqa.rollout.colour.MIN_PIXELS` of
-        them, :class:`~eqa.rollout.colour.ColourReader` names the colour.
+        them, :class:`~eqa.rollout.colour.ColourReader` names the colour (the episode keeps
+        the VQA's attention over the frames).
         """
         own = [
             k
