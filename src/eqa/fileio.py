@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import functools
 import inspect
+import io
 import os
 import secrets
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 
 def _temp_name(path: Path) -> Path:
@@ -50,6 +52,30 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+
+
+def cached_arrays(
+    path: str | os.PathLike, key: str, make: Callable[[], dict[str, Any]]
+) -> dict[str, Any]:
+    """The arrays of the ``.npz`` at ``path`` if it was saved under ``key``, else ``make()``'s.
+
+    A missing, unreadable or stale file is replaced, atomically, by what ``make`` returns (a
+    dict of numpy arrays), saved with ``key`` beside them.
+    """
+    import numpy as np
+
+    try:
+        with np.load(path) as z:
+            if str(z["key"]) == key:
+                return {k: z[k] for k in z.files if k != "key"}
+    except (OSError, KeyError, ValueError):
+        pass
+    arrays = make()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez(buf, key=np.array(key), **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+    return arrays
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

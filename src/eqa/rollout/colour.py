@@ -23,7 +23,6 @@ T-10 / T-30 / T-50 (val houses 0-26, the paper's VQA for the other questions).
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from pathlib import Path
@@ -33,11 +32,12 @@ import torch
 import torch.nn.functional as F
 
 from eqa.data.format import DatasetRecord, house_path
-from eqa.fileio import atomic_write_bytes
+from eqa.fileio import cached_arrays
 from eqa.house.catalog import COLORS
 from eqa.house.mesh import house_mesh
 from eqa.house.model import load_house
 from eqa.models.cnn import OUTPUT_STRIDE
+from eqa.rollout.rooms import colour_bins
 from eqa.sim.agent import N_HEADINGS
 from eqa.sim.render import Renderer
 
@@ -62,9 +62,7 @@ def histogram(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     small = rgb[:, k // 2 :: k, k // 2 :: k]
     if small.shape[:3] != mask.shape:
         raise ValueError(f"mask {mask.shape} does not match frames {rgb.shape} at stride {k}")
-    q = small[mask].astype(np.int64) * LEVELS // 256
-    idx = (q[:, 0] * LEVELS + q[:, 1]) * LEVELS + q[:, 2]
-    return np.bincount(idx, minlength=LEVELS**3).astype(np.float32)
+    return np.bincount(colour_bins(small[mask], LEVELS), minlength=LEVELS**3).astype(np.float32)
 
 
 def features(hists: np.ndarray) -> torch.Tensor:
@@ -167,18 +165,13 @@ def object_colours(data_dir, dataset: DatasetRecord, size: int) -> ColourReader:
     """:func:`fit_object_colours` of the dataset, cached in its ``cache/`` (made on first use)."""
     path = Path(data_dir) / "cache" / COLOURS_FILE.format(size=size)
     key = cache_key(dataset, size)
-    try:
-        with np.load(path) as z:
-            if str(z["key"]) == key:
-                return ColourReader(z["weight"], z["bias"])
-    except (OSError, KeyError, ValueError):
-        pass
-    reader = fit_object_colours(data_dir, dataset, size)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez(buf, weight=reader.weight, bias=reader.bias, key=np.array(key))
-    atomic_write_bytes(path, buf.getvalue())
-    return reader
+
+    def fit() -> dict[str, np.ndarray]:
+        r = fit_object_colours(data_dir, dataset, size)
+        return {"weight": r.weight, "bias": r.bias}
+
+    got = cached_arrays(path, key, fit)
+    return ColourReader(got["weight"], got["bias"])
 
 
 __all__ = [

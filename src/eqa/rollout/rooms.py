@@ -15,7 +15,6 @@ train houses (:func:`room_prior`: a car stands in a garage, a sofa mostly in a l
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from collections.abc import Iterable
@@ -26,7 +25,7 @@ from scipy import ndimage
 
 from eqa.data.cache import frame_poses
 from eqa.data.format import DatasetRecord, house_path
-from eqa.fileio import atomic_write_bytes
+from eqa.fileio import cached_arrays
 from eqa.house.catalog import ROOM_TYPES, SEMANTIC_ID, SEMANTIC_NAMES
 from eqa.house.mesh import house_mesh
 from eqa.house.model import House, load_house
@@ -43,10 +42,10 @@ SMOOTH = 1.0  # counts added to every (bin, type): an unseen colour says nothing
 COLOURS_FILE = "room_colours.npz"
 
 
-def colour_bins(rgb: np.ndarray) -> np.ndarray:
-    """Bin index (``LEVELS``^3) of each uint8 RGB triple (``(..., 3)`` -> ``(...)``)."""
-    q = rgb.astype(np.int64) * LEVELS // 256
-    return (q[..., 0] * LEVELS + q[..., 1]) * LEVELS + q[..., 2]
+def colour_bins(rgb: np.ndarray, levels: int = LEVELS) -> np.ndarray:
+    """Bin index (``levels``^3) of each uint8 RGB triple (``(..., 3)`` -> ``(...)``)."""
+    q = rgb.astype(np.int64) * levels // 256
+    return (q[..., 0] * levels + q[..., 1]) * levels + q[..., 2]
 
 
 def room_type_ids(house: House) -> np.ndarray:
@@ -131,18 +130,10 @@ def room_colours(data_dir, dataset: DatasetRecord) -> np.ndarray:
         },
         sort_keys=True,
     )
-    try:
-        with np.load(path) as z:
-            if str(z["key"]) == key:
-                return z["table"]
-    except (OSError, KeyError, ValueError):
-        pass
-    table = fit_room_colours(data_dir, dataset, FIT_FRAMES, FIT_SEED)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez(buf, table=table, key=np.array(key))
-    atomic_write_bytes(path, buf.getvalue())
-    return table
+    made = cached_arrays(
+        path, key, lambda: {"table": fit_room_colours(data_dir, dataset, FIT_FRAMES, FIT_SEED)}
+    )
+    return made["table"]
 
 
 def floor_room_scores(
