@@ -24,7 +24,6 @@ One core.
 
 from __future__ import annotations
 
-import math
 import pickle
 import time
 from pathlib import Path
@@ -39,9 +38,8 @@ from eqa.models.cnn import Encoder
 from eqa.models.vqa import predict_answers
 from eqa.rollout import colour
 from eqa.rollout.colour import COLOUR_TYPES, NAMES, features, histogram
-from eqa.rollout.episodes import HouseJob
+from eqa.rollout.episodes import HouseJob, render_poses
 from eqa.rollout.modular import PERCEPTION_CKPT, CnnPerception, question_category
-from eqa.sim.agent import N_HEADINGS
 from eqa.train.vqa_nav import stack_episodes
 from modular_common import parser, val_houses, worker
 
@@ -65,14 +63,6 @@ def fit(x: torch.Tensor, y: torch.Tensor, steps: int = 600) -> torch.nn.Linear:
 def hist(frames: list, mask: np.ndarray) -> np.ndarray:
     """:func:`eqa.rollout.colour.histogram` of frames (render results)."""
     return histogram(np.stack([f.rgb for f in frames]), mask)
-
-
-def render(w, poses, semantic: bool = False) -> list:
-    """Frames of poses [x, y, heading] in the house the worker's renderer holds."""
-    return [
-        w.renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False, semantic=semantic)
-        for x, y, h in poses
-    ]
 
 
 def main() -> None:
@@ -124,7 +114,7 @@ def main() -> None:
             w.renderer.load(w.house(hid)[3])
             for q in qs:
                 cat = SEMANTIC_ID[question_category(q["program"])]
-                frames = render(w, q["expert"]["poses"][-10:])
+                frames = render_poses(w.renderer, q["expert"]["poses"][-10:], depth=False)
                 mask = net(frames, [cat] * len(frames))[1 if args.mask == "target" else 4]
                 per = [hist([f], m[None]) for f, m in zip(frames, mask, strict=True)]
                 for h in [*per, np.sum(per[-5:], axis=0)]:
@@ -166,7 +156,7 @@ def main() -> None:
         for e in got[0]:
             q = by_id[e.question]
             if q["type"] in COLOUR_TYPES and e.answer_poses:
-                frames = render(w, e.answer_poses)
+                frames = render_poses(w.renderer, e.answer_poses, depth=False)
                 cat = SEMANTIC_ID[question_category(q["program"])]
                 out = net(frames, [cat] * len(frames))
                 hists[len(eps)] = (hist(frames, out[1]), hist(frames, out[4]))

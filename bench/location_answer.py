@@ -20,7 +20,6 @@ of location episodes it answered. A measurement, not in the runner. One core.
 from __future__ import annotations
 
 import argparse
-import math
 import pickle
 
 import numpy as np
@@ -30,10 +29,9 @@ from eqa.data.format import load_dataset
 from eqa.house.catalog import ROOM_TYPES, SEMANTIC_ID
 from eqa.models.checkpoint import SHIPPED, load_perception
 from eqa.models.cnn import OUTPUT_STRIDE
-from eqa.rollout.episodes import RolloutWorker
+from eqa.rollout.episodes import RolloutWorker, render_poses
 from eqa.rollout.modular import PERCEPTION_CKPT, CnnPerception, question_category
 from eqa.rollout.rooms import colour_bins, room_colours
-from eqa.sim.agent import N_HEADINGS
 
 
 def floor_under(rgb: np.ndarray, floor: np.ndarray, target: np.ndarray, rows: int) -> np.ndarray:
@@ -76,10 +74,7 @@ def main() -> None:
         if q["house"] != loaded:
             w.renderer.load(w.house(q["house"])[3])
             loaded = q["house"]
-        frames = [
-            w.renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False, semantic=False)
-            for x, y, h in e.answer_poses
-        ]
+        frames = render_poses(w.renderer, e.answer_poses, depth=False)
         cat = SEMANTIC_ID[question_category(q["program"])]
         out = net(frames, [cat] * len(frames))
         floor, weak = out[2], out[4]

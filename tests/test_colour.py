@@ -157,12 +157,11 @@ def test_the_worker_reads_the_colour_of_the_question_s_object_in_its_answer_fram
     from eqa.rollout.episodes import RolloutWorker
 
     # frames with their semantic render, so that the stand-in masks the true category
-    def semantic_views(renderer, poses):
-        return [
-            renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False) for x, y, h in poses
-        ]
+    def semantic_views(renderer, poses, semantic=False, depth=True):
+        return render(renderer, poses, semantic=True, depth=depth)
 
-    monkeypatch.setattr(episodes, "_colour_views", semantic_views)
+    render = episodes.render_poses
+    monkeypatch.setattr(episodes, "render_poses", semantic_views)
     ds = load_dataset(tiny, check_houses=False)
     w = RolloutWorker(
         tiny, str(tiny_run / "cnn.pt"), str(tiny_run / "vqa.pt"), {}, colour_answer=True

@@ -317,22 +317,20 @@ def eval_nav(
             f"({', '.join(LEARNED[r] for r in missing)}); train them with `eqa train nav` / "
             "`eqa train rl`, or leave those rows out"
         )
-    if "Modular-CNN" in wanted:
+    if "Modular-CNN" in wanted or colour_answerer:
         if not perception.exists():
+            what, leave = (
+                ("the Modular-CNN row's perception network", "leave that row out")
+                if "Modular-CNN" in wanted
+                else ("the colour answerer masks the object with it", "leave out --colour-answerer")
+            )
             raise FileNotFoundError(
-                f"{perception}: missing (the Modular-CNN row's perception network); train it "
-                f"with `eqa train perception --run {ckpt_dir}`, or leave that row out"
+                f"{perception}: missing ({what}); train it with `eqa train perception --run "
+                f"{ckpt_dir}`, or {leave}"
             )
         load_perception(perception)
     colour_key = None
     if colour_answerer:
-        if not perception.exists():
-            raise FileNotFoundError(
-                f"{perception}: missing (the colour answerer masks the object with it); train "
-                f"it with `eqa train perception --run {ckpt_dir}`, or leave out --colour-answerer"
-            )
-        if "Modular-CNN" not in wanted:
-            load_perception(perception)
         # Fit (or read) the colour reader here, once, before the workers read its cache.
         size = load_encoder(ckpt_dir / "cnn.pt")[1]["config"]["size"]
         object_colours(data_dir, dataset, size)

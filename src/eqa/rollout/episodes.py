@@ -542,7 +542,7 @@ class RolloutWorker:
             name = question_category(runs[k].q["program"])
             if name not in SEMANTIC_ID:
                 continue
-            views = _colour_views(self.renderer, last[k])
+            views = render_poses(self.renderer, last[k], depth=False)
             weak = net(views, [SEMANTIC_ID[name]] * len(views))[4]
             h = histogram(np.stack([v.rgb for v in views]), weak)
             if h.sum() >= COLOUR_MIN_PIXELS:
@@ -626,14 +626,6 @@ class RolloutWorker:
         return out
 
 
-def _colour_views(renderer: Renderer, poses: list) -> list:
-    """RGB frames of poses [x, y, heading] in the house ``renderer`` holds."""
-    return [
-        renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False, semantic=False)
-        for x, y, h in poses
-    ]
-
-
 def _features(feats: FeatureCache, runs: list[_Running], reads: np.ndarray) -> torch.Tensor:
     """Features (len(runs), D) of the runs' current views where ``reads``, zeros elsewhere."""
     got = feats([e.poses[-1] for e, r in zip(runs, reads, strict=True) if r])
@@ -644,14 +636,24 @@ def _features(feats: FeatureCache, runs: list[_Running], reads: np.ndarray) -> t
     return out
 
 
+def render_poses(
+    renderer: Renderer, poses: list, semantic: bool = False, depth: bool = True
+) -> list:
+    """The frames from poses [x, y, heading] in the house ``renderer`` holds.
+
+    RGB, and depth and semantic where asked for.
+    """
+    return [
+        renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=depth, semantic=semantic)
+        for x, y, h in poses
+    ]
+
+
 def _views(
     renderer: Renderer, runs: list[_Running], semantic: bool = False, depth: bool = True
 ) -> list:
-    """The frames from the runs' poses: RGB, and depth and semantic where asked for."""
-    return [
-        renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=depth, semantic=semantic)
-        for x, y, h in (e.poses[-1] for e in runs)
-    ]
+    """The frames from the runs' current poses (:func:`render_poses`)."""
+    return render_poses(renderer, [e.poses[-1] for e in runs], semantic=semantic, depth=depth)
 
 
 def run_pool(
