@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 
 from eqa.data.format import house_path, load_dataset
+from eqa.house.catalog import SEMANTIC_ID
 from eqa.house.mesh import house_mesh
 from eqa.house.model import load_house
 from eqa.models.cnn import OUTPUT_STRIDE
 from eqa.rollout import colour
+from eqa.rollout.modular import question_category
 from eqa.sim.agent import N_HEADINGS
 from eqa.sim.render import Renderer
 
@@ -174,8 +176,10 @@ def test_the_worker_reads_the_colour_of_the_question_s_object_in_its_answer_fram
         if not qs:
             continue
         w.renderer.load(w.house(hid)[3])
-        runs = [SimpleNamespace(q=q, row="Forward-only") for q in qs]
         last = [q["expert"]["poses"][-5:] for q in qs]  # the expert's view of the object
+        runs = [
+            SimpleNamespace(q=q, row="Forward-only", poses=p) for q, p in zip(qs, last, strict=True)
+        ]
         scores = np.zeros((len(qs), len(answers)), np.float32)
         w._read_colours(runs, last, scores)
         read = scores.any(1)
@@ -183,6 +187,48 @@ def test_the_worker_reads_the_colour_of_the_question_s_object_in_its_answer_fram
             if r:
                 right.append(int(s.argmax()) == answers[q["answer"]])
     assert len(right) >= 5 and np.mean(right) >= 0.7, right
+
+
+def test_where_the_answer_frames_miss_the_object_the_worker_reads_its_way(
+    tiny, tiny_run, monkeypatch
+):
+    from types import SimpleNamespace
+
+    from eqa.rollout import episodes
+    from eqa.rollout.episodes import RolloutWorker
+
+    def semantic_views(renderer, poses, semantic=False, depth=True):
+        return render(renderer, poses, semantic=True, depth=depth)
+
+    render = episodes.render_poses
+    monkeypatch.setattr(episodes, "render_poses", semantic_views)
+    ds = load_dataset(tiny, check_houses=False)
+    w = RolloutWorker(
+        tiny, str(tiny_run / "cnn.pt"), str(tiny_run / "vqa.pt"), {}, colour_answer=True
+    )
+    truth = w._perceptions["Modular-CNN"] = _TrueCategory()
+    answers = ds["vocab"]["answers"]
+    right, blind = [], []
+    for hid in sorted(ds["splits"]["test"]) + sorted(ds["splits"]["val"]):
+        w.renderer.load(w.house(hid)[3])
+        for q in ds["questions"].get(hid, []):
+            cat = SEMANTIC_ID.get(question_category(q["program"]))
+            if q["type"] not in colour.COLOUR_TYPES or cat is None:
+                continue
+            start = [q["expert"]["poses"][0]] * 5  # answer frames at the spawn
+            frames = semantic_views(w.renderer, start, depth=False)
+            if truth(frames, [cat] * 5)[4].sum() >= colour.MIN_PIXELS:
+                continue  # the spawn already shows the object
+            for way, out in ((q["expert"]["poses"], right), (start * 4, blind)):
+                scores = np.zeros((1, len(answers)), np.float32)
+                run = SimpleNamespace(q=q, row="Forward-only", poses=way)
+                w._read_colours([run], [start], scores)
+                if scores.any():
+                    out.append(int(scores[0].argmax()) == answers[q["answer"]])
+    # the expert's way ends on the object: read there, and mostly right; a way that never
+    # left the spawn shows nothing to read, so the VQA's answer stands
+    assert len(right) >= 5 and np.mean(right) >= 0.7, right
+    assert blind == []
 
 
 def test_the_table_refuses_the_colour_answerer_without_a_perception_network(tiny, tiny_run):

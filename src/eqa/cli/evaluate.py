@@ -111,8 +111,8 @@ def nav(
         False,
         "--colour-answerer",
         help="Answer colour questions from the object's pixels that CKPT/perception.pt masks in"
-        " the answer frames, where it masks enough, for every row but the expert's and"
-        " Question-only's.",
+        " the answer frames (else on the agent's way), where it masks enough, for every row but"
+        " the expert's and Question-only's.",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     ray: str | None = ray_option(),

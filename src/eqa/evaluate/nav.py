@@ -288,8 +288,8 @@ def eval_nav(
     ``nav_answerer``: every row but ShortestPath+VQA answers with ``ckpt_dir/vqa-nav.pt`` (the
     VQA fine-tuned on navigators' frames) instead of the paper's ``vqa.pt``.
     ``colour_answerer``: colour questions are answered from the object's pixels that
-    ``ckpt_dir/perception.pt`` masks in the answer frames, where it masks enough
-    (:mod:`eqa.rollout.colour`), for the same rows.
+    ``ckpt_dir/perception.pt`` masks in the answer frames, where it masks enough, else on the
+    agent's way (:mod:`eqa.rollout.colour`), for the same rows.
     """
     ckpt_dir = Path(ckpt_dir) if ckpt_dir is not None else SHIPPED
     dataset = load_dataset(data_dir)
@@ -403,8 +403,8 @@ def eval_nav(
     if colour_answerer:
         notes.append(
             f"colour questions: answered from the object's pixels that {PERCEPTION_CKPT} masks "
-            "in the answer frames, where it masks enough (eqa.rollout.colour), for every row but "
-            "ShortestPath+VQA and Question-only"
+            "in the answer frames, or where they show too few, on the way (eqa.rollout.colour), "
+            "for every row but ShortestPath+VQA and Question-only"
         )
     n_workers = workers or default_workers()
     # HumanNav's replays are not kept: the demonstrations may change between runs.

@@ -9,16 +9,19 @@ the question's category in those frames, at the weak target's probability
 (:data:`LEVELS` a channel) and a multinomial logistic regression on the square roots of the
 bins' shares names the colour (:class:`ColourReader`). Where the frames hold fewer than
 :data:`MIN_PIXELS` such pixels (a frame repeated among the 5 counts again, as it does for
-the VQA), the VQA's answer stands. For a colour-room question ("... in the bedroom?") the mask
-holds every object of the category in view, whichever room it stands in.
+the VQA), it reads every :data:`WAY_STRIDE`-th frame of the agent's whole way instead, back
+from the last (its memory of what its camera showed; docs/NAVIGATION.md item 16), and where
+those hold too few as well, the VQA's answer stands. For a colour-room question ("... in the
+bedroom?") the mask holds every object of the category in view, whichever room it stands in.
 
 The regression is fit (:func:`fit_object_colours`) on the expert's last views of the colour
 questions of the first :data:`FIT_HOUSES` train houses, each of the last 10 frames alone and the
 last 5 together, on the target object's own pixels from the simulator's instance render
 (training data, as the room colours of :mod:`eqa.rollout.rooms`); nothing from the simulator
 is read at answer time. It is cached in the dataset's ``cache/`` (:func:`object_colours`).
-Val, docs/NAVIGATION.md item 13: Modular-CNN 54.1 / 46.9 / 36.4 -> 63.0 / 56.7 / 41.6% at
-T-10 / T-30 / T-50 (val houses 0-26, the paper's VQA for the other questions).
+Val, docs/NAVIGATION.md items 13 and 16: Modular-CNN 54.1 / 46.9 / 36.4 -> 63.0 / 56.7 / 41.6%
+at T-10 / T-30 / T-50 from the answer frames, 68.5 / 59.7 / 43.0% with the way (val houses 0-26,
+the paper's VQA for the other questions).
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ COLOUR_TYPES = ("color", "color_room")  # the question types it answers
 NAMES = tuple(sorted(COLORS))  # the colours, in the regression's output order
 LEVELS = 8  # RGB bins a channel (LEVELS^3 features)
 MIN_PIXELS = 12  # masked pixels (perception's resolution) over the 5 frames to answer from
+WAY_STRIDE = 2  # where the answer frames hold fewer, every 2nd pose of the way, back from the last
 FIT_HOUSES = 150  # train houses whose colour questions it is fit on
 FIT_POSES = 10  # the expert path's last poses, each a view alone (and the last 5 together)
 FIT_STEPS = 600  # full-batch Adam steps
@@ -155,6 +159,7 @@ def cache_key(dataset: DatasetRecord, size: int) -> str:
             "names": NAMES,
             "levels": LEVELS,
             "min_pixels": MIN_PIXELS,
+            "way_stride": WAY_STRIDE,
             "fit": [FIT_HOUSES, FIT_POSES, FIT_STEPS, FIT_LR, FIT_DECAY, "sqrt", "randn 0.01"],
         },
         sort_keys=True,

@@ -44,7 +44,7 @@ from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
 from eqa.rollout import modular
 from eqa.rollout.agents import QUESTION_ONLY, Agent, RandomAgent, ReplayAgent, row_agent
-from eqa.rollout.colour import COLOUR_TYPES, ColourReader, histogram, object_colours
+from eqa.rollout.colour import COLOUR_TYPES, WAY_STRIDE, ColourReader, histogram, object_colours
 from eqa.rollout.colour import MIN_PIXELS as COLOUR_MIN_PIXELS
 from eqa.rollout.look import SEARCH_SUFFIX, LookAgent, base_row
 from eqa.rollout.modular import (
@@ -520,12 +520,15 @@ class RolloutWorker:
         return out
 
     def _read_colours(self, runs: list[_Running], last: list, scores: np.ndarray) -> None:
-        """Overwrite the scores of colour questions whose answer frames show the object.
+        """Overwrite the scores of colour questions whose frames show the object.
 
         The object's pixels are those the perception network gives the question's category at
         the weak target's probability; with at least :data:`~eqa.rollout.colour.MIN_PIXELS` of
-        them, :class:`~eqa.rollout.colour.ColourReader` names the colour (the episode keeps
-        the VQA's attention over the frames).
+        them in the answer frames, :class:`~eqa.rollout.colour.ColourReader` names the colour.
+        Where those frames hold fewer, it reads every
+        :data:`~eqa.rollout.colour.WAY_STRIDE`-th pose of the way instead, back from the last
+        (the agent's memory of its own camera); where the way holds fewer too, the VQA's answer
+        stands. The episode keeps the VQA's attention over the answer frames.
         """
         own = [
             k
@@ -538,13 +541,21 @@ class RolloutWorker:
             self._colour_reader = object_colours(self.data_dir, self.dataset, self.size)
         net = self.perception("Modular-CNN")
         answers = self.dataset["vocab"]["answers"]
+
+        def masked(poses: list, cat: int) -> np.ndarray:
+            views = render_poses(self.renderer, poses, depth=False)
+            weak = net(views, [cat] * len(views))[4]
+            return histogram(np.stack([v.rgb for v in views]), weak)
+
         for k in own:
             name = question_category(runs[k].q["program"])
             if name not in SEMANTIC_ID:
                 continue
-            views = render_poses(self.renderer, last[k], depth=False)
-            weak = net(views, [SEMANTIC_ID[name]] * len(views))[4]
-            h = histogram(np.stack([v.rgb for v in views]), weak)
+            cat = SEMANTIC_ID[name]
+            h = masked(last[k], cat)
+            if h.sum() < COLOUR_MIN_PIXELS:
+                way = runs[k].poses[::-1][::WAY_STRIDE]
+                h = sum(masked(way[i : i + 50], cat) for i in range(0, len(way), 50))
             if h.sum() >= COLOUR_MIN_PIXELS:
                 scores[k] = self._colour_reader.answer_scores(h, answers, scores.shape[1])
 
