@@ -60,11 +60,21 @@ def patch(settings: dict) -> dict:
 def worker(args: argparse.Namespace, navigators: dict[str, str] | None = None) -> RolloutWorker:
     """One rollout worker on ``args.data`` with ``args.ckpt``'s networks, on one core.
 
-    ``navigators``: checkpoints by row, for learned rows (none by default).
+    ``navigators``: checkpoints by row, for learned rows (none by default). Where ``args``
+    has ``colour_answerer`` set, the worker answers colours as ``eqa eval nav
+    --colour-answerer`` does, with ``args.nav_vqa`` (if any) for the other questions.
     """
     torch.set_num_threads(1)  # one core each: two runs side by side do not fight over both
     ckpt = Path(args.ckpt)
-    return RolloutWorker(args.data, str(ckpt / "cnn.pt"), str(ckpt / "vqa.pt"), navigators or {})
+    colours = getattr(args, "colour_answerer", False)  # the script's option, where it has one
+    return RolloutWorker(
+        args.data,
+        str(ckpt / "cnn.pt"),
+        str(ckpt / "vqa.pt"),
+        navigators or {},
+        nav_vqa_ckpt=getattr(args, "nav_vqa", None) if colours else None,
+        colour_answer=colours,
+    )
 
 
 def patched_worker(args: argparse.Namespace) -> RolloutWorker:

@@ -17,7 +17,9 @@ errors cost); ``--depth-error K`` gives it the render's depth plus K times the n
 (what a network K times as wrong would cost); ``--thresholds`` gives Modular-CNN per-category
 target thresholds (a JSON file of category names, from ``bench/perception_detect.py
 --calibrate``); ``--nav-vqa`` (a ``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same
-episodes once more, answered by that answerer. Prints accuracy, d_T, %stop, %vis, %r_T and
+episodes once more, answered by that answerer; ``--colour-answerer`` answers colour questions as
+``eqa eval nav --colour-answerer`` does (with ``--nav-vqa`` for the rest, in one report);
+``--spawns`` picks the spawns (T10,T30,T50). Prints accuracy, d_T, %stop, %vis, %r_T and
 %r_e per spawn for the houses ``A:B`` of the sorted val split, answered by the shipped VQA, then
 the accuracy per question type. One process, one core (two runs side by side do not slow each
 other): about 90 s per run of 5 houses for Modular-True, about 3 minutes for Modular-CNN (houses
@@ -154,11 +156,19 @@ def main() -> None:
         action="store_true",
         help="Modular-CNN's network averaged over each frame and its mirror (FlipAverage)",
     )
+    ap.add_argument(
+        "--colour-answerer",
+        action="store_true",
+        help="answer colours as eqa eval nav --colour-answerer (with --nav-vqa, in the worker)",
+    )
+    ap.add_argument("--spawns", default="T10,T30,T50")
     args = ap.parse_args()
     w = worker(args)
     ds = w.dataset
     dim = Encoder.feature_dim(w.size)
-    nav = load_answerer(args.nav_vqa, ds, dim, kind="vqa-nav")[0] if args.nav_vqa else None
+    nav = None
+    if args.nav_vqa and not args.colour_answerer:
+        nav = load_answerer(args.nav_vqa, ds, dim, kind="vqa-nav")[0]
     types = {q["id"]: q["type"] for qs in ds["questions"].values() for q in qs}
     houses = val_houses(ds, args.houses)
     runs = [("set", json.loads(s)) for s in args.set or ["{}"]]
@@ -187,7 +197,7 @@ def main() -> None:
         t0, eps = time.perf_counter(), []
         for hid in houses:
             qs = [q["id"] for q in ds["questions"].get(hid, [])]
-            job = HouseJob(hid, qs, ["T10", "T30", "T50"], [args.row], record=nav is not None)
+            job = HouseJob(hid, qs, args.spawns.split(","), [args.row], record=nav is not None)
             eps += w.run_house(job)[0]
         label = f"{kind} {json.dumps(v)} ({time.perf_counter() - t0:.0f} s)"
         report(label, aggregate(eps, types), args.row)

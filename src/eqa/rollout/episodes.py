@@ -234,9 +234,9 @@ class RolloutWorker:
         it answers for every row but ShortestPath+VQA, which keeps the paper's VQA.
         ``blind_ckpt``: the question-only model, which answers for the Question-only row.
         ``colour_answer``: colour questions are answered from the object's pixels that the
-        perception network beside ``cnn_ckpt`` masks in the answer frames, where it masks
-        enough (:mod:`eqa.rollout.colour`), for every row but ShortestPath+VQA and
-        Question-only.
+        perception network beside ``cnn_ckpt`` masks in the answer frames, or where they show
+        too few, on the agent's way, where it masks enough (:mod:`eqa.rollout.colour`), for
+        every row but ShortestPath+VQA and Question-only.
         """
         self.data_dir = Path(data_dir)
         self.dataset = load_dataset(data_dir, check_houses=False)
