@@ -555,7 +555,7 @@ class RolloutWorker:
             h = masked(last[k], cat)
             if h.sum() < COLOUR_MIN_PIXELS:
                 way = runs[k].poses[::-1][::WAY_STRIDE]
-                h = sum(masked(way[i : i + 50], cat) for i in range(0, len(way), 50))
+                h = np.sum([masked(way[i : i + 50], cat) for i in range(0, len(way), 50)], 0)
             if h.sum() >= COLOUR_MIN_PIXELS:
                 scores[k] = self._colour_reader.answer_scores(h, answers, scores.shape[1])
 
