@@ -27,19 +27,17 @@ One core; the first run (``--save``) renders and masks every pose (minutes), lat
 
 from __future__ import annotations
 
-import pickle
 import time
 
 import numpy as np
 
 from eqa.evaluate.nav import aggregate
 from eqa.house.catalog import SEMANTIC_ID
-from eqa.models.checkpoint import load_perception
 from eqa.rollout import colour
 from eqa.rollout.colour import COLOUR_TYPES, NAMES, histogram
 from eqa.rollout.episodes import render_poses
-from eqa.rollout.modular import PERCEPTION_CKPT, CnnPerception, question_category
-from modular_common import parser, worker
+from eqa.rollout.modular import question_category
+from modular_common import parser, saved_way, worker
 
 OWN = ("Modular-CNN", "LSTM+Q-PPO+Look", "LSTM+Q-PPO", "Forward-only", "Random")
 
@@ -102,20 +100,8 @@ def main() -> None:
     w = worker(args)
     ds = w.dataset
     answers = ds["vocab"]["answers"]
-    by_id = {q["id"]: q for qs in ds["questions"].values() for q in qs}
-    house_of = {q["id"]: h for h, qs in ds["questions"].items() for q in qs}
+    by_id, house_of, (eps, hists, _), ways = saved_way(w, args, way_histograms)
     types = {q: by_id[q]["type"] for q in by_id}
-    with open(args.load, "rb") as f:
-        eps, hists, _ = pickle.load(f)
-    if args.way:
-        with open(args.way, "rb") as f:
-            ways = pickle.load(f)
-    else:
-        net = CnnPerception(load_perception(f"{args.ckpt}/{PERCEPTION_CKPT}"), 0.5)
-        ways = way_histograms(w, net, eps, by_id, house_of)
-        if args.save:
-            with open(args.save, "wb") as f:
-                pickle.dump(ways, f)
     reader = colour.object_colours(args.data, ds, w.size)
     vqa = [np.asarray(e.scores) for e in eps]
     rows = [r for r in OWN if any(e.row == r for e in eps)]

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from eqa.evaluate.nav import SPAWNS, episode_metrics
-from eqa.models.checkpoint import SHIPPED
+from eqa.models.checkpoint import SHIPPED, load_perception
 from eqa.parallel import WorkerPool
 from eqa.rollout import modular
 from eqa.rollout.episodes import HouseJob, RolloutWorker
@@ -87,6 +88,31 @@ def val_houses(dataset: dict, spec: str) -> list[str]:
     """The houses ``A:B`` of the sorted val split."""
     a, b = map(int, spec.split(":"))
     return sorted(dataset["splits"]["val"])[a:b]
+
+
+def saved_way(w: RolloutWorker, args: argparse.Namespace, measure):
+    """The saved val episodes of ``args.load`` and what ``measure`` makes of their ways.
+
+    For the way-reading scripts (bench/colour_memory.py, bench/vqa_memory.py): returns the
+    questions by id, the house of each, the pickle of ``args.load`` (bench/colour_answer.py
+    --save's episodes, histograms and nav scores) and ``measure(worker, network, episodes,
+    by_id, house_of)`` for them, read back from ``args.way`` or made here with
+    ``perception.pt`` (and pickled to ``args.save`` if given).
+    """
+    ds = w.dataset
+    by_id = {q["id"]: q for qs in ds["questions"].values() for q in qs}
+    house_of = {q["id"]: h for h, qs in ds["questions"].items() for q in qs}
+    with open(args.load, "rb") as f:
+        saved = pickle.load(f)
+    if args.way:
+        with open(args.way, "rb") as f:
+            return by_id, house_of, saved, pickle.load(f)
+    net = modular.CnnPerception(load_perception(Path(args.ckpt) / modular.PERCEPTION_CKPT), 0.5)
+    got = measure(w, net, saved[0], by_id, house_of)
+    if args.save:
+        with open(args.save, "wb") as f:
+            pickle.dump(got, f)
+    return by_id, house_of, saved, got
 
 
 def row_metrics(

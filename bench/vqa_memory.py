@@ -18,7 +18,6 @@ those episodes that were answered from the way. One core.
 
 from __future__ import annotations
 
-import pickle
 import time
 
 import numpy as np
@@ -26,13 +25,13 @@ import torch
 
 from eqa.evaluate.nav import aggregate
 from eqa.house.catalog import SEMANTIC_ID
-from eqa.models.checkpoint import load_answerer, load_perception
+from eqa.models.checkpoint import load_answerer
 from eqa.models.cnn import Encoder
 from eqa.questions.vocab import question_tokens
 from eqa.rollout import colour
 from eqa.rollout.episodes import FeatureCache, render_poses
-from eqa.rollout.modular import PERCEPTION_CKPT, CnnPerception, question_category
-from modular_common import parser, worker
+from eqa.rollout.modular import question_category
+from modular_common import parser, saved_way, worker
 
 OWN = ("Modular-CNN", "LSTM+Q-PPO+Look", "LSTM+Q-PPO", "Forward-only", "Random")
 OTHER = ("location", "preposition")
@@ -78,20 +77,8 @@ def main() -> None:
     args = ap.parse_args()
     w = worker(args)
     ds = w.dataset
-    by_id = {q["id"]: q for qs in ds["questions"].values() for q in qs}
-    house_of = {q["id"]: h for h, qs in ds["questions"].items() for q in qs}
+    by_id, house_of, (eps, hists, nav_scores), way = saved_way(w, args, counts)
     types = {q: by_id[q]["type"] for q in by_id}
-    with open(args.load, "rb") as f:
-        eps, hists, nav_scores = pickle.load(f)
-    if args.way:
-        with open(args.way, "rb") as f:
-            way = pickle.load(f)
-    else:
-        net = CnnPerception(load_perception(f"{args.ckpt}/{PERCEPTION_CKPT}"), 0.5)
-        way = counts(w, net, eps, by_id, house_of)
-        if args.save:
-            with open(args.save, "wb") as f:
-                pickle.dump(way, f)
     vqa = w.vqa
     base = [np.asarray(e.scores) for e in eps]
     if args.nav_vqa:

@@ -150,25 +150,32 @@ class _TrueCategory:
         return None, None, None, None, weak
 
 
-def test_the_worker_reads_the_colour_of_the_question_s_object_in_its_answer_frames(
-    tiny, tiny_run, monkeypatch
-):
-    from types import SimpleNamespace
+@pytest.fixture
+def truthful(tiny, tiny_run, monkeypatch):
+    """A colour-answering worker whose perception masks the true category, and its renderer.
 
+    The worker's frames carry their semantic render, which :class:`_TrueCategory` reads.
+    """
     from eqa.rollout import episodes
     from eqa.rollout.episodes import RolloutWorker
 
-    # frames with their semantic render, so that the stand-in masks the true category
     def semantic_views(renderer, poses, semantic=False, depth=True):
         return render(renderer, poses, semantic=True, depth=depth)
 
     render = episodes.render_poses
     monkeypatch.setattr(episodes, "render_poses", semantic_views)
-    ds = load_dataset(tiny, check_houses=False)
     w = RolloutWorker(
         tiny, str(tiny_run / "cnn.pt"), str(tiny_run / "vqa.pt"), {}, colour_answer=True
     )
     w._perceptions["Modular-CNN"] = _TrueCategory()
+    return w, semantic_views
+
+
+def test_the_worker_reads_the_colour_of_the_question_s_object_in_its_answer_frames(tiny, truthful):
+    from types import SimpleNamespace
+
+    w, _ = truthful
+    ds = load_dataset(tiny, check_houses=False)
     answers = ds["vocab"]["answers"]
     right = []
     for hid in sorted(ds["splits"]["test"]) + sorted(ds["splits"]["val"]):
@@ -189,24 +196,12 @@ def test_the_worker_reads_the_colour_of_the_question_s_object_in_its_answer_fram
     assert len(right) >= 5 and np.mean(right) >= 0.7, right
 
 
-def test_where_the_answer_frames_miss_the_object_the_worker_reads_its_way(
-    tiny, tiny_run, monkeypatch
-):
+def test_where_the_answer_frames_miss_the_object_the_worker_reads_its_way(tiny, truthful):
     from types import SimpleNamespace
 
-    from eqa.rollout import episodes
-    from eqa.rollout.episodes import RolloutWorker
-
-    def semantic_views(renderer, poses, semantic=False, depth=True):
-        return render(renderer, poses, semantic=True, depth=depth)
-
-    render = episodes.render_poses
-    monkeypatch.setattr(episodes, "render_poses", semantic_views)
+    w, semantic_views = truthful
+    truth = w._perceptions["Modular-CNN"]
     ds = load_dataset(tiny, check_houses=False)
-    w = RolloutWorker(
-        tiny, str(tiny_run / "cnn.pt"), str(tiny_run / "vqa.pt"), {}, colour_answer=True
-    )
-    truth = w._perceptions["Modular-CNN"] = _TrueCategory()
     answers = ds["vocab"]["answers"]
     right, blind = [], []
     for hid in sorted(ds["splits"]["test"]) + sorted(ds["splits"]["val"]):
