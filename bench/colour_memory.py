@@ -19,7 +19,8 @@ when the frames that the answer frames lack are filled in from the way, several 
 - ``+all``: where the answer frames hold too few pixels, the sum over every frame of the way;
 - ``+topK``: ... the K frames of the way with the most masked pixels;
 - ``+lastK``: ... the K most recent frames of the way with at least --min-frame pixels;
-- ``+everyK``: ... every Kth frame of the way, back from the last (a cheaper ``+all``).
+- ``+everyK``: ... every Kth frame of the way, back from the last (a cheaper ``+all``;
+  ``every2`` is what eqa eval nav --colour-answerer reads, :data:`~eqa.rollout.colour.WAY_STRIDE`).
 
 One core; the first run (``--save``) renders and masks every pose (minutes), later ones
 (``--way``) only count.
@@ -74,7 +75,7 @@ def way_histograms(w, net, eps, by_id, house_of) -> dict[int, np.ndarray]:
 
 
 def fill(way: np.ndarray, how: str, min_frame: int) -> np.ndarray:
-    """The way's histogram that ``how`` (all, topK, lastK) reads."""
+    """The way's histogram that ``how`` (all, topK, lastK, everyK) reads."""
     counts = way.sum(1).astype(np.int64)  # (unsigned sums would not negate)
     if how == "all":
         return way.sum(0)
@@ -95,7 +96,7 @@ def main() -> None:
     ap.add_argument("--way", help="... and read them back instead of rendering")
     ap.add_argument("--min-pixels", type=int, default=colour.MIN_PIXELS)
     ap.add_argument("--min-frame", type=int, default=4, help="pixels a frame needs for lastK")
-    ap.add_argument("--ways", default="all,top1,top3,top5,last1,last3,last5")
+    ap.add_argument("--ways", default="every2,all,top1,top3,top5,last1,last3,last5,every3,every4")
     args = ap.parse_args()
     w = worker(args)
     ds = w.dataset

@@ -12,8 +12,8 @@ item 16). The same memory for the other questions: where the perception network
 probability 0.2) in the 5 answer frames, the VQA answers from the K frames of the way (every
 2nd pose back from the last) it marks most, in the order they were seen, if those hold 12 or
 more. Prints, per row, the accuracy over the location and preposition questions (and over all
-questions, colours by the colour answerer of eqa eval nav) before and after, and the share of
-those episodes that were answered from the way. One core.
+questions, colours read off the answer frames alone, as eqa eval nav --colour-answerer did
+before it read the way: item 13) before and after. One core.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from modular_common import parser, saved_way, worker
 
 OWN = ("Modular-CNN", "LSTM+Q-PPO+Look", "LSTM+Q-PPO", "Forward-only", "Random")
 OTHER = ("location", "preposition")
-STRIDE = 2
+STRIDE = colour.WAY_STRIDE  # the poses of the way the colour answerer reads
 
 
 def counts(w, net, eps, by_id, house_of):

@@ -214,14 +214,15 @@ def test_where_the_answer_frames_miss_the_object_the_worker_reads_its_way(tiny, 
             frames = semantic_views(w.renderer, start, depth=False)
             if truth(frames, [cat] * 5)[4].sum() >= colour.MIN_PIXELS:
                 continue  # the spawn already shows the object
-            for way, out in ((q["expert"]["poses"], right), (start * 4, blind)):
+            for way, out in ((q["expert"]["poses"], right), (start, blind)):
                 scores = np.zeros((1, len(answers)), np.float32)
                 run = SimpleNamespace(q=q, row="Forward-only", poses=way)
                 w._read_colours([run], [start], scores)
                 if scores.any():
                     out.append(int(scores[0].argmax()) == answers[q["answer"]])
     # the expert's way ends on the object: read there, and mostly right; a way that never
-    # left the spawn shows nothing to read, so the VQA's answer stands
+    # left the spawn (its frames, fewer than the answer frames', show too few pixels) shows
+    # nothing to read, so the VQA's answer stands
     assert len(right) >= 5 and np.mean(right) >= 0.7, right
     assert blind == []
 

@@ -150,7 +150,11 @@ def fit_object_colours(data_dir, dataset: DatasetRecord, size: int) -> ColourRea
 
 
 def cache_key(dataset: DatasetRecord, size: int) -> str:
-    """What :func:`fit_object_colours` depends on, as the cache's (and a resumed table's) key."""
+    """What the colour answers depend on, as the cache's (and a resumed table's) key.
+
+    :func:`fit_object_colours`'s inputs and recipe, and the answering rule (:data:`MIN_PIXELS`,
+    :data:`WAY_STRIDE`): a change of the rule refits the reader too, to the same weights.
+    """
     return json.dumps(
         {
             "dataset": dataset["fingerprint"],
