@@ -27,7 +27,6 @@ the paper's VQA for the other questions).
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -41,8 +40,7 @@ from eqa.house.mesh import house_mesh
 from eqa.house.model import load_house
 from eqa.models.cnn import OUTPUT_STRIDE
 from eqa.rollout.rooms import colour_bins
-from eqa.sim.agent import N_HEADINGS
-from eqa.sim.render import Renderer
+from eqa.sim.render import Renderer, render_poses
 
 COLOUR_TYPES = ("color", "color_room")  # the question types it answers
 NAMES = tuple(sorted(COLORS))  # the colours, in the regression's output order
@@ -115,10 +113,8 @@ def fit_object_colours(data_dir, dataset: DatasetRecord, size: int) -> ColourRea
                 obj = q["target"]["object"]
                 if obj is None:
                     continue
-                views = [
-                    r.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=False)
-                    for x, y, h in q["expert"]["poses"][-FIT_POSES:]
-                ]
+                poses = q["expert"]["poses"][-FIT_POSES:]
+                views = render_poses(r, poses, semantic=True, depth=False)
                 rgb = np.stack([v.rgb for v in views])
                 inst = np.stack([v.instance[k // 2 :: k, k // 2 :: k] for v in views])
                 mask = np.equal(inst, obj + 1)

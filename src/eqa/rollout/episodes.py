@@ -60,7 +60,7 @@ from eqa.rollout.modular import (
 )
 from eqa.rollout.rooms import room_colours, room_prior, wanted_rooms
 from eqa.sim.agent import N_HEADINGS, Collider, Pose, step_pose
-from eqa.sim.render import Renderer
+from eqa.sim.render import Renderer, render_poses
 
 HOUSE_CACHE = 64  # houses a worker keeps loaded (about 6 MB each)
 VISIBLE_SHARE = 0.01  # an object "in view" covers at least this share of a frame's pixels
@@ -645,19 +645,6 @@ def _features(feats: FeatureCache, runs: list[_Running], reads: np.ndarray) -> t
     out = got.new_zeros((len(runs), got.shape[1]))
     out[torch.from_numpy(reads)] = got
     return out
-
-
-def render_poses(
-    renderer: Renderer, poses: list, semantic: bool = False, depth: bool = True
-) -> list:
-    """The frames from poses [x, y, heading] in the house ``renderer`` holds.
-
-    RGB, and depth and semantic where asked for.
-    """
-    return [
-        renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=depth, semantic=semantic)
-        for x, y, h in poses
-    ]
 
 
 def _views(

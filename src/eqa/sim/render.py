@@ -23,6 +23,7 @@ import numpy as np
 
 from eqa.house.mesh import Mesh, lit_colors
 from eqa.params import AGENT
+from eqa.sim.agent import N_HEADINGS
 
 NEAR, FAR = 0.05, 60.0
 SKY_RGB = (178, 205, 235)  # what is seen beyond a balcony railing
@@ -342,3 +343,16 @@ class Renderer:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+def render_poses(
+    renderer: Renderer, poses: list, semantic: bool = False, depth: bool = True
+) -> list[Frame]:
+    """The frames from poses [x, y, heading] in the house ``renderer`` holds.
+
+    Headings count turn steps (``N_HEADINGS`` a circle); RGB, and depth and semantic where asked.
+    """
+    return [
+        renderer.render(x, y, h * 2 * math.pi / N_HEADINGS, depth=depth, semantic=semantic)
+        for x, y, h in poses
+    ]
