@@ -245,9 +245,14 @@ def nav_kind(row: str) -> str:
     return LEARNED[row][len("nav_") : -len(".pt")]
 
 
+def render_size(ckpt_dir) -> int:
+    """The frame size (px) the run's encoder was trained at."""
+    return load_encoder(Path(ckpt_dir) / "cnn.pt")[1]["config"]["size"]
+
+
 def answerer_dim(ckpt_dir) -> int:
     """Feature length of the run's encoder (what its answerer reads)."""
-    return Encoder.feature_dim(load_encoder(Path(ckpt_dir) / "cnn.pt")[1]["config"]["size"])
+    return Encoder.feature_dim(render_size(ckpt_dir))
 
 
 def resolve_checkpoints(ckpt_dir) -> dict[str, Path]:
@@ -332,7 +337,7 @@ def eval_nav(
     colour_key = None
     if colour_answerer:
         # Fit (or read) the colour reader here, once, before the workers read its cache.
-        size = load_encoder(ckpt_dir / "cnn.pt")[1]["config"]["size"]
+        size = render_size(ckpt_dir)
         object_colours(data_dir, dataset, size)
         colour_key = colour_cache_key(dataset, size)
     if QUESTION_ONLY in wanted:
