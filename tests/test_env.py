@@ -128,10 +128,11 @@ def test_gymnasium_checker_passes_on_the_episode_env(tiny):
         env.close()
 
 
-def test_sb3_ppo_trains_on_the_episode_env_in_a_vector_env_without_warnings(tiny):
+def test_sb3_ppo_trains_on_the_episode_env_in_a_vector_env_without_warnings(tiny, tmp_path):
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
 
     kw = {"data": str(tiny), "split": "train", "size": 40, "max_actions": 20}
     with warnings.catch_warnings(record=True) as caught:
@@ -139,6 +140,8 @@ def test_sb3_ppo_trains_on_the_episode_env_in_a_vector_env_without_warnings(tiny
         sb3_check_env(gym.make(ENV_ID, **kw).unwrapped)
         vec = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs=kw)
         model = PPO("MultiInputPolicy", vec, n_steps=64, batch_size=64, n_epochs=1, seed=0)
+        # SB3's default logger makes a folder under the system's temp dir on every run.
+        model.set_logger(configure(str(tmp_path / "sb3"), ["csv"]))
         model.learn(total_timesteps=256)
     ours = [w for w in caught if not issubclass(w.category, DeprecationWarning)]
     assert not ours, [str(w.message) for w in ours]
