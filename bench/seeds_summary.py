@@ -6,7 +6,10 @@ Usage (what README's seed lines quote):
         results/cpu-perception-seed1/table.json results/cpu-perception-seed2/table.json
 
 Per spawn: accuracy, d_T, %stop and %vis as mean +- standard deviation over the tables (ddof 1),
-then each table's value and its bootstrap 95% interval (``ci95`` of ``eqa eval nav``).
+then each table's value and its bootstrap 95% interval (``ci95`` of ``eqa eval nav``). With
+``--paired Forward-only`` (a row of every table), also each table's paired accuracy difference
+to that row, question by question, with its 95% interval (``paired`` of ``eqa eval nav``), and
+their mean over the tables.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ COLUMNS = (("accuracy", True), ("d_T", False), ("stop", True), ("visible", True)
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--row", required=True)
+    ap.add_argument("--paired", default=None, help="a baseline row: the paired accuracy lead")
     ap.add_argument("tables", nargs="+", help="table.json of each seed")
     args = ap.parse_args()
     cells = []
@@ -38,9 +42,21 @@ def main() -> None:
             sd = v.std(ddof=1) if len(v) > 1 else float("nan")
             parts.append(f"{key} {v.mean():.{1 if pct else 2}f} +- {sd:.{1 if pct else 2}f}")
         print(f"  T-{sp[1:]}: " + ", ".join(parts))
+        leads = []
         for path, c in zip(args.tables, cells, strict=True):
             lo, hi = c[sp]["ci95"]["accuracy"]
-            print(f"    {c[sp]['accuracy'] * 100:.1f}% ({lo * 100:.1f}-{hi * 100:.1f})  {path}")
+            line = f"    {c[sp]['accuracy'] * 100:.1f}% ({lo * 100:.1f}-{hi * 100:.1f})"
+            if args.paired:
+                pair = c[sp].get("paired", {}).get(args.paired)
+                if pair is None:
+                    raise SystemExit(f"{path}: {args.row} {sp} has no paired {args.paired!r}")
+                leads.append(100 * pair["accuracy"])
+                plo, phi = (100 * x for x in pair["ci95"]["accuracy"])
+                line += f", {leads[-1]:+.1f} ({plo:+.1f} to {phi:+.1f}) vs {args.paired}"
+            print(f"{line}  {path}")
+        if leads:
+            sd = np.std(leads, ddof=1) if len(leads) > 1 else float("nan")
+            print(f"    paired vs {args.paired}: {np.mean(leads):+.1f} +- {sd:.1f}")
 
 
 if __name__ == "__main__":
