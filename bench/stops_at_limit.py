@@ -1,0 +1,44 @@
+"""How many of a row's stops come at the episode's last action, and how many before it.
+
+    python bench/stops_at_limit.py --data D [--row LSTM+Q-PPO+Look] [--split test] [--workers 2]
+
+``eqa eval nav``'s %stop counts every episode that ends on a stop before the action limit. A
+look or search row (:class:`eqa.rollout.look.LookAgent`) stops one action before the limit
+whatever it is doing then, so part of its %stop is the wrapper's and not a decision of the
+agent. Runs the row over the split as the table does (shipped checkpoints) and prints, per
+spawn, %stop, the share of episodes that stop at the limit (at least 99 actions) and the share
+that stop before it.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from eqa.evaluate.nav import SPAWNS, episode_metrics, eval_nav
+
+LAST = 99  # actions: a stop here is the one LookAgent makes before the episode's limit of 100
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default="data/eqa-v1")
+    ap.add_argument("--row", default="LSTM+Q-PPO+Look")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    out = eval_nav(args.data, split=args.split, rows=[args.row], workers=args.workers,
+                   keep_episodes=True)  # fmt: skip
+    for sp in SPAWNS:
+        m = [episode_metrics(e) for e in out["episodes"] if e.row == args.row and e.spawn == sp]
+        stop = np.array([x["stop"] for x in m], bool)
+        last = np.array([x["actions"] for x in m]) >= LAST
+        print(
+            f"{sp} {len(m)} episodes: %stop {100 * stop.mean():.1f}, at the limit "
+            f"{100 * (stop & last).mean():.1f}, before it {100 * (stop & ~last).mean():.1f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
