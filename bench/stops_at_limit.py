@@ -6,8 +6,8 @@
 look or search row (:class:`eqa.rollout.look.LookAgent`) stops one action before the limit
 whatever it is doing then, so part of its %stop is the wrapper's and not a decision of the
 agent. Runs the row over the split as the table does (shipped checkpoints) and prints, per
-spawn, %stop, the share of episodes that stop at the limit (at least 99 actions) and the share
-that stop before it.
+spawn, %stop, the share of episodes that stop at the limit (at least ``AGENT.max_actions`` - 1
+actions) and the share that stop before it.
 """
 
 from __future__ import annotations
@@ -17,8 +17,10 @@ import argparse
 import numpy as np
 
 from eqa.evaluate.nav import SPAWNS, episode_metrics, eval_nav
+from eqa.params import AGENT
 
-LAST = 99  # actions: a stop here is the one LookAgent makes before the episode's limit of 100
+# actions: a stop from here on is the one LookAgent makes before the episode's limit
+LAST = AGENT.max_actions - 1
 
 
 def main() -> None:
