@@ -114,6 +114,13 @@ def nav(
         " the answer frames (else on the agent's way), where it masks enough, for every row but"
         " the expert's and Question-only's.",
     ),
+    relation_answerer: bool = typer.Option(
+        False,
+        "--relation-answerer",
+        help="Weigh the answers to preposition questions by the categories that"
+        " CKPT/perception.pt marks beside the object in the answer frames, for every row but"
+        " the expert's and Question-only's.",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     ray: str | None = ray_option(),
 ) -> None:
@@ -128,6 +135,7 @@ def nav(
         result = eval_nav(
             data, ckpt, split, max_questions, row or None, workers, progress=progress_bar,
             nav_answerer=nav_answerer, resume_dir=out, colour_answerer=colour_answerer,
+            relation_answerer=relation_answerer,
         )  # fmt: skip
     except user_errors() as e:
         raise fail(str(e)) from None

@@ -69,6 +69,7 @@ from eqa.rollout.colour import object_colours
 from eqa.rollout.episodes import VISIBLE_SHARE, Episode, HouseJob, RolloutWorker
 from eqa.rollout.look import LOOK_SUFFIX
 from eqa.rollout.modular import MODULAR_ROWS, PERCEPTION_CKPT
+from eqa.rollout.relation import cache_key as relation_cache_key
 
 SPAWNS = ("T10", "T30", "T50")
 LEARNED = {
@@ -283,6 +284,7 @@ def eval_nav(
     nav_answerer: bool = False,
     resume_dir=None,
     colour_answerer: bool = False,
+    relation_answerer: bool = False,
 ) -> dict[str, Any]:
     """The navigation table for ``split``; see the module docstring.
 
@@ -295,6 +297,9 @@ def eval_nav(
     ``colour_answerer``: colour questions are answered from the object's pixels that
     ``ckpt_dir/perception.pt`` masks in the answer frames, where it masks enough, else on the
     agent's way (:mod:`eqa.rollout.colour`), for the same rows.
+    ``relation_answerer``: preposition questions' scores are weighed by the categories that
+    network marks beside the object in the answer frames (:mod:`eqa.rollout.relation`), for
+    the same rows.
     """
     ckpt_dir = Path(ckpt_dir) if ckpt_dir is not None else SHIPPED
     dataset = load_dataset(data_dir)
@@ -322,12 +327,17 @@ def eval_nav(
             f"({', '.join(LEARNED[r] for r in missing)}); train them with `eqa train nav` / "
             "`eqa train rl`, or leave those rows out"
         )
-    if "Modular-CNN" in wanted or colour_answerer:
+    if "Modular-CNN" in wanted or colour_answerer or relation_answerer:
         if not perception.exists():
             what, leave = (
                 ("the Modular-CNN row's perception network", "leave that row out")
                 if "Modular-CNN" in wanted
                 else ("the colour answerer masks the object with it", "leave out --colour-answerer")
+                if colour_answerer
+                else (
+                    "the relation answerer reads the object's neighbours with it",
+                    "leave out --relation-answerer",
+                )
             )
             raise FileNotFoundError(
                 f"{perception}: missing ({what}); train it with `eqa train perception --run "
@@ -399,6 +409,7 @@ def eval_nav(
         "nav_vqa_ckpt": str(nav_vqa) if nav_answerer else None,
         "blind_ckpt": str(blind) if QUESTION_ONLY in run_rows else None,
         "colour_answer": colour_answerer,
+        "relation_answer": relation_answerer,
     }
     if nav_answerer:
         notes.append(
@@ -411,12 +422,26 @@ def eval_nav(
             "in the answer frames, or where they show too few, on the way (eqa.rollout.colour), "
             "for every row but ShortestPath+VQA and Question-only"
         )
+    if relation_answerer:
+        notes.append(
+            f"preposition questions: the answerer's scores weighed by the categories that "
+            f"{PERCEPTION_CKPT} marks beside the object in the answer frames "
+            "(eqa.rollout.relation), for every row but ShortestPath+VQA and Question-only"
+        )
     n_workers = workers or default_workers()
     # HumanNav's replays are not kept: the demonstrations may change between runs.
     store = (
         None
         if resume_dir is None
-        else _table_store(resume_dir, dataset, split, worker, perception, colour_key)
+        else _table_store(
+            resume_dir,
+            dataset,
+            split,
+            worker,
+            perception,
+            colour_key,
+            relation_cache_key() if relation_answerer else None,
+        )  # fmt: skip
     )
     stored = [
         store.get(job.house, job) if store is not None and k not in human else None
@@ -493,6 +518,11 @@ def eval_nav(
             **({QUESTION_ONLY: BLIND} if QUESTION_ONLY in run_rows else {}),
             "others": NAV_ANSWERER if nav_answerer else "vqa.pt",
             **({"colour": f"object colours ({PERCEPTION_CKPT})"} if colour_answerer else {}),
+            **(
+                {"preposition": f"neighbours beside vqa ({PERCEPTION_CKPT})"}
+                if relation_answerer
+                else {}
+            ),
         },  # fmt: skip
         notes=notes,
         seconds=round(seconds, 1),
@@ -512,13 +542,19 @@ def eval_nav(
 
 
 def _table_store(
-    resume_dir, dataset, split: str, worker: dict, perception: Path, colour_key: str | None = None
+    resume_dir,
+    dataset,
+    split: str,
+    worker: dict,
+    perception: Path,
+    colour_key: str | None = None,
+    relation_key: str | None = None,
 ) -> JobStore:
     """The :class:`~eqa.fileio.JobStore` of a table's finished houses in ``resume_dir``.
 
     Its key: the dataset (whose fingerprint pins every house file), the split, the bytes of
     every checkpoint by its role (so that a run folder reached by another path still resumes)
-    and, with the colour answerer, its reader's recipe (``colour_key``).
+    and, with the colour or relation answerer, its recipe (``colour_key``, ``relation_key``).
     """
     roles = {"cnn": worker["cnn_ckpt"], "vqa": worker["vqa_ckpt"]}
     roles |= {f"row {r}": f for r, f in worker["navigators"].items()}
@@ -532,6 +568,8 @@ def _table_store(
     }
     if colour_key is not None:  # colours read off the object, by this reader
         spec["colour_answer"] = colour_key
+    if relation_key is not None:  # preposition scores weighed by the object's neighbours
+        spec["relation_answer"] = relation_key
     return JobStore(Path(resume_dir) / TABLE_EPISODES, spec)
 
 

@@ -58,6 +58,7 @@ from eqa.rollout.modular import (
     question_relation,
     room_affinity,
 )
+from eqa.rollout.relation import RELATION_TYPES, answer_ids, fused_scores, neighbour_counts
 from eqa.rollout.rooms import room_colours, room_prior, wanted_rooms
 from eqa.sim.agent import N_HEADINGS, Collider, Pose, step_pose
 from eqa.sim.render import Renderer, render_poses
@@ -226,6 +227,7 @@ class RolloutWorker:
         nav_vqa_ckpt: str | None = None,
         blind_ckpt: str | None = None,
         colour_answer: bool = False,
+        relation_answer: bool = False,
     ):
         """Load the dataset, the encoder, the answerer, a renderer and ``navigators`` (by row).
 
@@ -237,6 +239,9 @@ class RolloutWorker:
         perception network beside ``cnn_ckpt`` masks in the answer frames, or where they show
         too few, on the agent's way, where it masks enough (:mod:`eqa.rollout.colour`), for
         every row but ShortestPath+VQA and Question-only.
+        ``relation_answer``: preposition questions' scores are weighed by the categories that
+        the same network marks beside the object in the answer frames
+        (:mod:`eqa.rollout.relation`), for the same rows.
         """
         self.data_dir = Path(data_dir)
         self.dataset = load_dataset(data_dir, check_houses=False)
@@ -260,6 +265,7 @@ class RolloutWorker:
         self._room_prior: np.ndarray | None = None
         self._colours: np.ndarray | None = None
         self.colour_answer = colour_answer
+        self.relation_answer = relation_answer
         self._colour_reader: ColourReader | None = None
         kinds = kinds or {}
         self.models = {
@@ -559,6 +565,34 @@ class RolloutWorker:
             if h.sum() >= COLOUR_MIN_PIXELS:
                 scores[k] = self._colour_reader.answer_scores(h, answers, scores.shape[1])
 
+    def _read_relations(self, runs: list[_Running], last: list, scores: np.ndarray) -> None:
+        """Weigh the scores of preposition questions by what is marked beside the object.
+
+        :func:`~eqa.rollout.relation.neighbour_counts` of the perception network's depth,
+        target mask and argmax over the answer frames, added to the answerer's log-probabilities
+        by :func:`~eqa.rollout.relation.fused_scores`; where no frame marks the object they
+        count nothing and the scores keep their order.
+        """
+        own = [
+            k
+            for k, e in enumerate(runs)
+            if e.q["type"] in RELATION_TYPES and e.row not in (PAPER_ANSWERER_ROW, QUESTION_ONLY)
+        ]
+        if not own:
+            return
+        net = self.perception("Modular-CNN")
+        to_answer = answer_ids(self.dataset["vocab"]["answers"])
+        for k in own:
+            program = runs[k].q["program"]
+            name, relation = question_category(program), question_relation(program)
+            if name not in SEMANTIC_ID or relation is None:
+                continue
+            cat = SEMANTIC_ID[name]
+            views = render_poses(self.renderer, last[k], depth=False)
+            depth, target, _, labels, _ = net(views, [cat] * len(views))
+            counts = neighbour_counts(depth, target, labels, relation, cat)
+            scores[k] = fused_scores(scores[k], counts, to_answer)
+
     def _answer(
         self, runs, agents, feats, house, grid, record: bool, diagnostics: bool = True
     ) -> list[Episode]:
@@ -588,6 +622,8 @@ class RolloutWorker:
                 attention[blind] = 0.0  # it reads no frame
         if self.colour_answer:
             self._read_colours(runs, last, scores)
+        if self.relation_answer:
+            self._read_relations(runs, last, scores)
         fields, centres = {}, {}
         # The question-only model sees no frame: the object is in view in none of its frames.
         seen = [[] if e.row == QUESTION_ONLY else fr for e, fr in zip(runs, last, strict=True)]
