@@ -15,9 +15,11 @@ agent's way, read as the colour answerer reads it, did not pay (docs/NAVIGATION.
 
 Val, docs/NAVIGATION.md item 21: Modular-CNN with vqa-nav +1.0 / +1.3 / +0.7 points over all
 questions at T-10 / T-30 / T-50 on val houses 0-26, where :data:`BETA` was chosen, and +0.9 /
-+1.8 / +2.0 on houses 27-66; walking forward +1.1 / +0.2 / 0.0 there. The same rule on the
-simulator's semantic render names the right neighbour in 9 of 10 frames that show the object,
-the network's argmax in 3 to 4: the network's recognition of the neighbours is its limit.
++1.8 / +2.0 on houses 27-66; walking forward +1.1 / +0.2 / 0.0 there. On test it moved
+Modular-CNN by 0.0 / +0.6 / 0.0 (``results/cpu-nav-answerer-colour-relation``), within noise.
+The same rule on the simulator's semantic render names the right neighbour in 9 of 10 episodes
+that show the object, on the network's argmax in 3 to 4: the network's recognition of the
+neighbours is its limit.
 """
 
 from __future__ import annotations
