@@ -441,7 +441,7 @@ def eval_nav(
             perception,
             colour_key,
             relation_cache_key() if relation_answerer else None,
-        )  # fmt: skip
+        )
     )
     stored = [
         store.get(job.house, job) if store is not None and k not in human else None

@@ -28,14 +28,15 @@ import json
 
 import numpy as np
 
-from eqa.house.catalog import SEMANTIC_ID
+from eqa.house import catalog
+from eqa.house.catalog import SEMANTIC_ID, SEMANTIC_NAMES
 
 RELATION_TYPES = ("preposition",)  # the question types it weighs
 RELATIONS = ("on", "above", "below", "next to")
 BETA = 1.0  # weight of log(1 + pixels) beside the answerer's log-probabilities (val 0-26)
 DEPTH_GAP = 1.0  # m from the object's median depth that a neighbour's pixel may lie
 MIN_TARGET = 4  # pixels (perception's resolution) of the object a frame needs to be read
-STRUCTURE = ("none", "wall", "floor", "ceiling")  # semantic ids that are never an answer
+STRUCTURE = ("none", *catalog.STRUCTURE)  # semantic ids that are never an answer
 
 
 def region(relation: str, target: np.ndarray) -> np.ndarray:
@@ -78,7 +79,7 @@ def neighbour_counts(
     as the perception gives them; frames marking under :data:`MIN_TARGET` pixels are skipped.
     The question's own ``category`` and :data:`STRUCTURE` count nothing.
     """
-    k = max(SEMANTIC_ID.values()) + 1
+    k = len(SEMANTIC_NAMES)
     out = np.zeros(k, np.int64)
     for d, t, lab in zip(depth, target, labels, strict=True):
         if t.sum() < MIN_TARGET:
@@ -93,7 +94,7 @@ def neighbour_counts(
 
 def answer_ids(answers: dict[str, int]) -> np.ndarray:
     """Per semantic id, its index in the answer vocabulary ``answers`` (-1: not an answer)."""
-    out = np.full(max(SEMANTIC_ID.values()) + 1, -1)
+    out = np.full(len(SEMANTIC_NAMES), -1)
     for name, sid in SEMANTIC_ID.items():
         if name in answers and name not in STRUCTURE:
             out[sid] = answers[name]
