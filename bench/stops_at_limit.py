@@ -2,10 +2,11 @@
 
     python bench/stops_at_limit.py --data D [--row LSTM+Q-PPO+Look] [--split test] [--workers 2]
 
-``eqa eval nav``'s %stop counts every episode that ends on a stop before the action limit. A
-look or search row (:class:`eqa.rollout.look.LookAgent`) stops one action before the limit
-whatever it is doing then, so part of its %stop is the wrapper's and not a decision of the
-agent. Runs the row over the split as the table does (shipped checkpoints) and prints, per
+``eqa eval nav``'s %stop counts every episode that ends on a stop within the action limit. A
+look or search row (:class:`eqa.rollout.look.LookAgent`) used to stop one action before the
+limit whatever it was doing then, so part of its %stop was the wrapper's and not a decision of
+the agent (docs/NAVIGATION.md item 20); it no longer does (item 22), and this shows what is
+left. Runs the row over the split as the table does (shipped checkpoints) and prints, per
 spawn, %stop, the share of episodes that stop at the limit (at least ``AGENT.max_actions`` - 1
 actions) and the share that stop before it.
 """
@@ -19,7 +20,7 @@ import numpy as np
 from eqa.evaluate.nav import SPAWNS, episode_metrics, eval_nav
 from eqa.params import AGENT
 
-# actions: a stop from here on is the one LookAgent makes before the episode's limit
+# actions: a stop from here on comes at the episode's last two actions
 LAST = AGENT.max_actions - 1
 
 

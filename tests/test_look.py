@@ -80,7 +80,7 @@ def run(worlds, categories, max_actions=100, walk=0, then=None, reads=None, want
     ``reads``: a list that collects, per step, which live episodes read features (the
     navigator then needs them); ``wanted``: the rooms per question, for ``then``.
     """
-    ag = LookAgent(Stops(walk, reads is not None), perceive(worlds), max_actions, then)
+    ag = LookAgent(Stops(walk, reads is not None), perceive(worlds), then)
     tokens = torch.zeros(len(worlds), 3, dtype=torch.long)
     ag.start(tokens, categories=categories, wanted=wanted)
     ag.viewer = lambda slots: ([worlds[s] for s in slots], [None] * len(slots))
@@ -136,11 +136,34 @@ def test_nothing_in_sight_sweeps_one_full_turn_and_a_room_question_does_not_look
     assert room == [STOP]  # no object category: the navigator's stop stands
 
 
-def test_looking_never_outlasts_the_action_limit_and_the_navigator_acts_unchanged():
+def test_a_look_cut_off_by_the_action_limit_runs_out_and_the_navigator_acts_unchanged():
     worlds = [World(obj=None, dist=3.0)]
     (acts,) = run(worlds, [7], max_actions=12, walk=5)
     assert acts[:5] == [FORWARD] * 5  # the navigator's own actions, until it stops
-    assert len(acts) == 12 and acts[-1] == STOP and set(acts[5:-1]) == {TURN_LEFT}
+    # No stop of the wrapper's at the limit: the sweep is still going, so it did not stop.
+    assert len(acts) == 12 and set(acts[5:]) == {TURN_LEFT}
+
+
+class Flicker(World):
+    """An object whose mask's mean bearing jumps across the centre with every turn."""
+
+    @property
+    def obj(self):
+        return self.h + (0.8 if self.h % 2 == 0 else -0.8)
+
+    @obj.setter
+    def obj(self, value):
+        pass
+
+
+def test_centring_that_would_undo_its_last_turn_holds_the_view(monkeypatch):
+    # Left (the object 7 degrees left), then the object 7 degrees right: turning back would
+    # only swing again, so it holds the view there and stops.
+    (acts,) = run([Flicker(obj=0, dist=1.0)], [7])
+    assert acts == [TURN_LEFT] + list(DWELL) + [STOP]
+    monkeypatch.setattr(look, "REVERSAL_HOLDS", False)  # without it: left-right to the limit
+    (acts,) = run([Flicker(obj=0, dist=1.0)], [7], max_actions=30)
+    assert len(acts) == 30 and acts[1:11] == [TURN_RIGHT, TURN_LEFT] * 5 and STOP not in acts
 
 
 def test_only_the_navigators_steps_read_features():

@@ -385,7 +385,7 @@ class RolloutWorker:
                     if search
                     else None
                 )
-                ag = LookAgent(ag, seer, job.max_actions, then)
+                ag = LookAgent(ag, seer, then)
             tokens = torch.from_numpy(question_tokens([e.q["question"] for e in members], qv))
             first = [e.first_prev for e in members]
             if isinstance(ag, RandomAgent):

@@ -14,8 +14,13 @@ simulator) and
   :data:`APPROACH_BUMPS` times), then turns one step each way and back (:data:`DWELL`, so that
   all 5 answer frames show the object) and stops;
 - where it marks none, sweeps left for one full turn and stops where it began (given ``then``,
-  a modular navigator, it hands over there instead: :data:`SEARCH_SUFFIX`);
-- stops one action before the episode's limit in any case, so that it still stops by itself.
+  a modular navigator, it hands over there instead: :data:`SEARCH_SUFFIX`).
+
+Centring turns toward the object until its bearing is within half a turn; where the next turn
+would undo the last one (the mask's mean bearing jumps across the centre as the object's edge
+enters or leaves the frame), it is as centred as turns can make it and holds the view there
+(:data:`REVERSAL_HOLDS`). It has no rule of its own for the action limit: an episode whose look
+is still going at the limit runs out, and does not count as stopped.
 
 Questions about a room (no object category) stop where the navigator stopped. Rows are the
 navigator's row name with :data:`LOOK_SUFFIX` ("LSTM+Q-PPO+Look"); docs/NAVIGATION.md item 6
@@ -52,6 +57,10 @@ APPROACH_BUMPS = 2
 # ROOM_RADIUS of the stop scores under this share of the best its question's rooms allow (the
 # stop is not in a room the question wants; 0: always hand over).
 STAY_IN_ROOM = 0.0
+# Centring: a turn that would undo the previous centring turn holds the view instead (False:
+# it turns on, and could swing left-right until the look's turns run out; docs/NAVIGATION.md
+# item 22).
+REVERSAL_HOLDS = True
 # Measured, off: after a sweep that found nothing sure, turn back to the heading where the weak
 # target (the perception's probability at least 0.2) covered the most pixels, and dwell there.
 WEAK_RETURN = False
@@ -69,19 +78,17 @@ class LookAgent(Agent):
     """``inner`` navigates; once it stops, face what ``perception`` takes for the object.
 
     The module's docstring has the rule. Only object questions go on (a room question stops
-    where ``inner`` stopped); every episode stops by itself one action before the limit. The
-    runner sets :attr:`viewer`: a function from episode slots to their current frames and poses
-    ([x, y, heading]).
+    where ``inner`` stopped). The runner sets :attr:`viewer`: a function from episode slots to
+    their current frames and poses ([x, y, heading]).
     """
 
     def __init__(
         self,
         inner: Agent,
         perception,
-        max_actions: int = AGENT.max_actions,
         then: ModularAgent | None = None,
     ):
-        """Wrap ``inner``; ``perception`` as the modular navigator's; the episodes' action limit.
+        """Wrap ``inner``; ``perception`` as the modular navigator's.
 
         ``then``: where a whole sweep marks nothing, this modular navigator (its map made of
         the sweep's frames, its heading prior the heading where ``inner`` stopped) searches
@@ -91,7 +98,6 @@ class LookAgent(Agent):
         super().__init__()
         self.inner = inner
         self.perception = perception
-        self.max_actions = max_actions
         self.then = then
         self.needs_features = inner.needs_features
         self.viewer: Callable[[np.ndarray], tuple[list, list]] | None = None
@@ -112,9 +118,9 @@ class LookAgent(Agent):
             self.then.start(tokens, first_prev, categories=cats, relations=rel, wanted=wanted)
         self.after = np.zeros(self.n, dtype=bool)  # inner has stopped: the look acts
         self.searching = np.zeros(self.n, dtype=bool)  # handed over to ``then``
-        self.taken = np.zeros(self.n, dtype=int)  # actions since the spawn
         self.dwell = np.full(self.n, -1)  # index into DWELL once it holds the view
         self.looked = np.zeros(self.n, dtype=int)  # look turns taken (DWELL aside)
+        self.turned = np.zeros(self.n, dtype=int)  # the last centring turn (0: none yet)
         self.seen = np.zeros(self.n, dtype=bool)  # the object was marked in some look frame
         self.rel = np.zeros(self.n, dtype=int)  # heading (turns, mod N_HEADINGS) from the stop
         self.swept = np.zeros(self.n, dtype=int)  # sweep turns taken
@@ -149,7 +155,7 @@ class LookAgent(Agent):
             out[free] = self.inner.step(idx[free], sub)
         stops = free & (out == STOP) & (self.categories[idx] >= 0)
         self.after[idx[stops]] = True
-        going = self.after[idx] & (self.max_actions - self.taken[idx] > 1)
+        going = self.after[idx]
         holding = going & (self.dwell[idx] >= 0)
         for k in np.flatnonzero(holding):
             out[k] = self._held(idx[k])
@@ -160,7 +166,6 @@ class LookAgent(Agent):
             sel = idx[rest]
             frames, poses = self.viewer(sel)
             out[rest] = self._after(sel, frames, poses)
-        self.taken[idx] += 1
         return out
 
     def _after(self, idx, frames, poses):
@@ -225,6 +230,9 @@ class LookAgent(Agent):
                     return FORWARD
                 return self._hold(i)
             action = TURN_LEFT if bearing > 0 else TURN_RIGHT
+            if REVERSAL_HOLDS and self.turned[i] not in (0, action):
+                return self._hold(i)  # the turn would undo the last: centred as turns allow
+            self.turned[i] = action
         elif self.seen[i]:
             return STOP  # lost it while centring
         elif self.swept[i] < N_HEADINGS:
