@@ -515,3 +515,44 @@ def test_ppo_names_the_answerer_it_needs(tiny, tiny_run):
         train_ppo(make_config(PPOConfig, "tiny", "ppo", answerer="oracle"), tiny, tiny_run)
     with pytest.raises(FileNotFoundError, match="vqa-nav.pt: missing; run `eqa train vqa-nav"):
         train_ppo(make_config(PPOConfig, "tiny", "ppo", answerer="vqa-nav"), tiny, tiny_run)
+
+
+def test_update_reruns_some_rows_of_a_table_and_keeps_the_others(tiny, tiny_run, tmp_path):
+    from eqa.evaluate.nav import eval_nav, read_table, update_rows, write_results
+
+    rows = ["Random", "Forward-only", "Question-only"]
+    old = eval_nav(tiny, tiny_run, "test", rows=rows, workers=1)
+    # Another seed changes the Random row only: the table made whole with it is what an
+    # update of that row must give, cell for cell, the paired differences included.
+    whole = eval_nav(tiny, tiny_run, "test", rows=rows, workers=1, seed=1)
+    assert whole["rows"]["Random"] != old["rows"]["Random"]
+    merged = update_rows(old, whole, ["Random"])
+    plain = json.loads(json.dumps(whole, default=float))
+    assert merged["rows"] == plain["rows"] and merged["by_type"] == plain["by_type"]
+    assert list(merged["rows"]) == list(old["rows"])  # the table's row order
+    assert merged["updated"][0]["rows"] == ["Random"] and "--update" in merged["notes"][-1]
+    assert merged["seconds"] == old["seconds"]  # the first run's cost stays
+    # A partner that does not come out as it was, or another run's table, is refused.
+    bad = json.loads(json.dumps(whole, default=float))
+    bad["rows"]["Forward-only"]["T10"]["accuracy"] += 0.01
+    with pytest.raises(ValueError, match="Forward-only did not come out"):
+        update_rows(old, bad, ["Random"])
+    with pytest.raises(ValueError, match="split"):
+        update_rows(old, {**whole, "split": "val"}, ["Random"])
+    # From the command line: the rows to run again, the table's folder and --update; the
+    # partners are added by themselves and the table keeps its other rows.
+    out = tmp_path / "table"
+    write_results(old, out)
+    runner = CliRunner()
+    base = ["eval", "nav", "--data", str(tiny), "--ckpt", str(tiny_run), "--workers", "1"]
+    r = runner.invoke(app, [*base, "--row", "Question-only", "--out", str(out), "--update"])
+    assert r.exit_code == 0, r.output
+    table = read_table(out / "table.json")
+    assert table["rows"] == json.loads(json.dumps(old["rows"], default=float))
+    assert table["updated"][0]["rows"] == ["Question-only"] and "--update" in table["notes"][-1]
+    assert "run again by `eqa eval nav --update`" in (out / "table.md").read_text()
+    r = runner.invoke(app, [*base, "--row", "Random", "--update"])  # no table to update
+    assert r.exit_code == 2 and "--out DIR holding its table.json" in r.output
+    (out / "table.json").write_text("{not json")
+    r = runner.invoke(app, [*base, "--row", "Random", "--out", str(out), "--update"])
+    assert r.exit_code == 2 and "not a table.json" in r.output

@@ -121,6 +121,13 @@ def nav(
         " CKPT/perception.pt marks beside the object in the answer frames, for every row but"
         " the expert's and Question-only's.",
     ),
+    update: bool = typer.Option(
+        False,
+        "--update",
+        help="Run only the --row rows (and Forward-only and Question-only, which every row is"
+        " paired against and which must come out as before) and replace their cells in the"
+        " table already in --out, keeping the others.",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     ray: str | None = ray_option(),
 ) -> None:
@@ -129,14 +136,31 @@ def nav(
     Beside the navigators: Forward-only, Random, Question-only (no move, the question-only
     model, CKPT/blind.pt), ShortestPath+VQA (the expert's path) and HumanNav (DATA/demos.sqlite).
     """
-    from eqa.evaluate.nav import eval_nav, write_results
+    from eqa.evaluate.nav import (
+        eval_nav,
+        partner_rows,
+        read_table,
+        update_rows,
+        write_results,
+    )
 
+    table = None
+    if update and (out is None or not (out / "table.json").is_file() or not row):
+        raise fail(
+            "--update replaces rows of a table made before: give --out DIR holding its"
+            " table.json and the rows to run again with --row"
+        )
     try:
+        if update:
+            table = read_table(out / "table.json")
+        run_rows = [*row, *partner_rows(row, table)] if table is not None else row
         result = eval_nav(
-            data, ckpt, split, max_questions, row or None, workers, progress=progress_bar,
+            data, ckpt, split, max_questions, run_rows or None, workers, progress=progress_bar,
             nav_answerer=nav_answerer, resume_dir=out, colour_answerer=colour_answerer,
             relation_answerer=relation_answerer,
         )  # fmt: skip
+        if table is not None:
+            result = update_rows(table, result, row)
     except user_errors() as e:
         raise fail(str(e)) from None
     if out is not None:

@@ -608,6 +608,95 @@ def markdown_table(result: dict[str, Any], with_paper: bool = True) -> str:
     return "\n".join(lines)
 
 
+def read_table(path) -> dict[str, Any]:
+    """A ``table.json`` that :func:`write_results` wrote.
+
+    Raises:
+        ValueError: for a file that is not JSON or not such a table.
+    """
+    try:
+        table = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a table.json of `eqa eval nav --out` ({e})") from None
+    if not isinstance(table, dict) or not isinstance(table.get("rows"), dict):
+        raise ValueError(f"{path}: not a table.json of `eqa eval nav --out` (no rows)")
+    return table
+
+
+def partner_rows(rows: list[str], table: dict[str, Any]) -> list[str]:
+    """The rows to run beside ``rows`` when they replace their cells in ``table``.
+
+    :data:`PAIRED_BASELINES` that ``table`` holds: every row's paired differences are taken
+    against them, so they run again and must come out as they were (:func:`update_rows`).
+    """
+    return [b for b in PAIRED_BASELINES if b in table["rows"] and b not in rows]
+
+
+# What two tables must share for one to take rows from the other.
+# (Not the checkpoint folder's path: a clone elsewhere has another; the partners' exact cells
+# check the answerers' checkpoints, and a replaced row may come from a retrained one.)
+SAME_RUN = ("split", "questions", "answerers", "target_margin_m", "spawns_skipped")
+
+
+def update_rows(table: dict[str, Any], new: dict[str, Any], rows: list[str]) -> dict[str, Any]:
+    """``table`` with the cells of ``rows`` (and their per-type cells) taken from ``new``.
+
+    ``new`` is a run of ``rows`` and their :func:`partner_rows` on the same split, questions,
+    checkpoints and answerers. The partners must reproduce ``table``'s cells exactly (the
+    runner is deterministic): then the other rows' paired differences, taken against them,
+    still hold, and the new rows' are theirs. A replaced row that is itself a paired
+    baseline must come out unchanged too. The result records the update under ``updated`` and
+    in its notes; its ``seconds`` and ``throughput`` stay the first run's.
+
+    Raises:
+        ValueError: for tables of different runs, a row ``new`` lacks, or a partner whose
+            cells differ (then the whole table has to be made again).
+    """
+    for key in SAME_RUN:
+        if _plain(table.get(key)) != _plain(new.get(key)):
+            raise ValueError(
+                f"the new rows come from another run than the table: {key} is "
+                f"{new.get(key)!r} there, {table.get(key)!r} in the table; run `eqa eval nav` "
+                "with the table's --data, --ckpt, --split and answerer flags"
+            )
+    missing = [r for r in rows if r not in new["rows"]]
+    if missing:
+        raise ValueError(f"the new run has no row {', '.join(missing)}")
+    checked = [*partner_rows(rows, table), *(r for r in rows if r in PAIRED_BASELINES)]
+    for base in checked:
+        if base not in new["rows"] or _plain(new["rows"][base]) != _plain(table["rows"].get(base)):
+            raise ValueError(
+                f"{base} did not come out as it is in the table, and every row is paired "
+                f"against it: make the whole table again (`eqa eval nav --out DIR` without "
+                "--update)"
+            )
+    out = json.loads(json.dumps(table, default=float))
+    fresh = json.loads(json.dumps(new, default=float))
+    order = {r: k for k, r in enumerate(ROWS)}
+    for part in ("rows", "by_type"):
+        merged = {**out[part], **{r: fresh[part][r] for r in rows if r in fresh[part]}}
+        out[part] = dict(sorted(merged.items(), key=lambda kv: order.get(kv[0], len(order))))
+    out.setdefault("updated", []).append(
+        {
+            "rows": list(rows),
+            "checkpoints": new["checkpoints"],
+            "seconds": new["seconds"],
+            "throughput": new["throughput"],
+        }
+    )
+    out["notes"] = [
+        *out.get("notes", []),
+        f"{', '.join(rows)}: run again by `eqa eval nav --update` ({new['seconds']:.0f} s; "
+        f"{', '.join(checked)} came out as before); seconds and throughput are the first run's",
+    ]
+    return out
+
+
+def _plain(value):
+    """``value`` as JSON gives it back (tuples as lists, numpy floats as floats)."""
+    return json.loads(json.dumps(value, default=float))
+
+
 def write_results(result: dict[str, Any], folder) -> None:
     """``table.md`` (ours beside the paper's) and ``table.json`` in ``folder``, atomically."""
     folder = Path(folder)
