@@ -529,7 +529,8 @@ def test_update_reruns_some_rows_of_a_table_and_keeps_the_others(tiny, tiny_run,
     merged = update_rows(old, whole, ["Random"])
     plain = json.loads(json.dumps(whole, default=float))
     assert merged["rows"] == plain["rows"] and merged["by_type"] == plain["by_type"]
-    assert list(merged["rows"]) == list(old["rows"])  # the table's row order
+    assert list(merged["rows"]) == list(old["rows"])  # the table's order
+    assert list(merged["by_type"]) == list(old["by_type"])
     assert merged["updated"][0]["rows"] == ["Random"] and "--update" in merged["notes"][-1]
     assert merged["seconds"] == old["seconds"]  # the first run's cost stays
     # A partner that does not come out as it was, or another run's table, is refused.

@@ -675,7 +675,9 @@ def update_rows(table: dict[str, Any], new: dict[str, Any], rows: list[str]) -> 
     order = {r: k for k, r in enumerate(ROWS)}
     for part in ("rows", "by_type"):
         merged = {**out[part], **{r: fresh[part][r] for r in rows if r in fresh[part]}}
-        out[part] = dict(sorted(merged.items(), key=lambda kv: order.get(kv[0], len(order))))
+        # In aggregate()'s order: the rows as ROWS lists them, the per-type cells by name.
+        key = (lambda kv: order.get(kv[0], len(order))) if part == "rows" else None
+        out[part] = dict(sorted(merged.items(), key=key))
     out.setdefault("updated", []).append(
         {
             "rows": list(rows),
