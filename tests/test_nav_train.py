@@ -540,18 +540,30 @@ def test_update_reruns_some_rows_of_a_table_and_keeps_the_others(tiny, tiny_run,
         update_rows(old, bad, ["Random"])
     with pytest.raises(ValueError, match="split"):
         update_rows(old, {**whole, "split": "val"}, ["Random"])
+    # A paired baseline the table lacks would change every row's paired cells: refused.
+    with pytest.raises(ValueError, match="no Question-only row"):
+        update_rows(eval_nav(tiny, tiny_run, "test", rows=["Random"], workers=1), whole,
+                    ["Question-only"])  # fmt: skip
     # From the command line: the rows to run again, the table's folder and --update; the
     # partners are added by themselves and the table keeps its other rows.
     out = tmp_path / "table"
     write_results(old, out)
     runner = CliRunner()
     base = ["eval", "nav", "--data", str(tiny), "--ckpt", str(tiny_run), "--workers", "1"]
-    r = runner.invoke(app, [*base, "--row", "Question-only", "--out", str(out), "--update"])
+    r = runner.invoke(app, [*base, "--row", "Random", "--out", str(out), "--update"])
     assert r.exit_code == 0, r.output
     table = read_table(out / "table.json")
     assert table["rows"] == json.loads(json.dumps(old["rows"], default=float))
-    assert table["updated"][0]["rows"] == ["Question-only"] and "--update" in table["notes"][-1]
+    assert table["updated"][0]["rows"] == ["Random"] and "--update" in table["notes"][-1]
     assert "run again by `eqa eval nav --update`" in (out / "table.md").read_text()
+    # Refused (a partner that no longer matches): the table is left as it was, byte for byte.
+    bad = read_table(out / "table.json")
+    bad["rows"]["Forward-only"]["T10"]["d_T"] += 1.0
+    write_results(bad, out)
+    before = (out / "table.json").read_bytes()
+    r = runner.invoke(app, [*base, "--row", "Random", "--out", str(out), "--update"])
+    assert r.exit_code == 2 and "Forward-only did not come out" in r.output
+    assert (out / "table.json").read_bytes() == before
     r = runner.invoke(app, [*base, "--row", "Random", "--update"])  # no table to update
     assert r.exit_code == 2 and "--out DIR holding its table.json" in r.output
     (out / "table.json").write_text("{not json")

@@ -136,6 +136,8 @@ def nav(
     Beside the navigators: Forward-only, Random, Question-only (no move, the question-only
     model, CKPT/blind.pt), ShortestPath+VQA (the expert's path) and HumanNav (DATA/demos.sqlite).
     """
+    from contextlib import nullcontext
+
     from eqa.evaluate.nav import (
         eval_nav,
         partner_rows,
@@ -143,6 +145,7 @@ def nav(
         update_rows,
         write_results,
     )
+    from eqa.fileio import folder_lock
 
     table = None
     if update and (out is None or not (out / "table.json").is_file() or not row):
@@ -151,20 +154,22 @@ def nav(
             " table.json and the rows to run again with --row"
         )
     try:
-        if update:
-            table = read_table(out / "table.json")
-        run_rows = [*row, *partner_rows(row, table)] if table is not None else row
-        result = eval_nav(
-            data, ckpt, split, max_questions, run_rows or None, workers, progress=progress_bar,
-            nav_answerer=nav_answerer, resume_dir=out, colour_answerer=colour_answerer,
-            relation_answerer=relation_answerer,
-        )  # fmt: skip
-        if table is not None:
-            result = update_rows(table, result, row)
+        # One writer per folder: a second run (or --update) into it would lose rows.
+        with folder_lock(out, "eqa eval nav") if out is not None else nullcontext():
+            if update:
+                table = read_table(out / "table.json")
+            run_rows = [*row, *partner_rows(row, table)] if table is not None else row
+            result = eval_nav(
+                data, ckpt, split, max_questions, run_rows or None, workers,
+                progress=progress_bar, nav_answerer=nav_answerer, resume_dir=out,
+                colour_answerer=colour_answerer, relation_answerer=relation_answerer,
+            )  # fmt: skip
+            if table is not None:
+                result = update_rows(table, result, row)
+            if out is not None:
+                write_results(result, out)
     except user_errors() as e:
         raise fail(str(e)) from None
-    if out is not None:
-        write_results(result, out)
     if as_json:
         emit_json(result)
         return

@@ -618,7 +618,9 @@ def read_table(path) -> dict[str, Any]:
         table = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise ValueError(f"{path}: not a table.json of `eqa eval nav --out` ({e})") from None
-    if not isinstance(table, dict) or not isinstance(table.get("rows"), dict):
+    if not isinstance(table, dict) or not all(
+        isinstance(table.get(k), dict) for k in ("rows", "by_type")
+    ):
         raise ValueError(f"{path}: not a table.json of `eqa eval nav --out` (no rows)")
     return table
 
@@ -652,6 +654,12 @@ def update_rows(table: dict[str, Any], new: dict[str, Any], rows: list[str]) -> 
         ValueError: for tables of different runs, a row ``new`` lacks, or a partner whose
             cells differ (then the whole table has to be made again).
     """
+    added = [r for r in rows if r in PAIRED_BASELINES and r not in table["rows"]]
+    if added:
+        raise ValueError(
+            f"the table has no {', '.join(added)} row, and every row would be paired against it:"
+            " make the whole table again (`eqa eval nav --out DIR` without --update)"
+        )
     for key in SAME_RUN:
         if _plain(table.get(key)) != _plain(new.get(key)):
             raise ValueError(
@@ -686,10 +694,19 @@ def update_rows(table: dict[str, Any], new: dict[str, Any], rows: list[str]) -> 
             "throughput": new["throughput"],
         }
     )
+    notes = out.get("notes", [])
+    if "HumanNav" in rows:  # its note counts the demonstrations: the new run's
+        notes = [n for n in notes if not n.startswith("HumanNav: ")]
+        notes += [n for n in fresh.get("notes", []) if n.startswith("HumanNav: ")]
+    same = (
+        f"{', '.join(checked)} came out as before"
+        if checked
+        else "the table has no paired baseline to check the run against"
+    )
     out["notes"] = [
-        *out.get("notes", []),
+        *notes,
         f"{', '.join(rows)}: run again by `eqa eval nav --update` ({new['seconds']:.0f} s; "
-        f"{', '.join(checked)} came out as before); seconds and throughput are the first run's",
+        f"{same}); seconds and throughput are the first run's",
     ]
     return out
 
