@@ -61,6 +61,9 @@ STAY_IN_ROOM = 0.0
 # it turns on, and could swing left-right until the look's turns run out; docs/NAVIGATION.md
 # item 22).
 REVERSAL_HOLDS = True
+# Measured, off: a step of the approach forgets the last centring turn, so a turn back after
+# it centres again instead of holding (docs/NAVIGATION.md item 22).
+APPROACH_CLEARS_TURN = False
 # Measured, off: after a sweep that found nothing sure, turn back to the heading where the weak
 # target (the perception's probability at least 0.2) covered the most pixels, and dwell there.
 WEAK_RETURN = False
@@ -227,6 +230,8 @@ class LookAgent(Agent):
                     and self.bumps[i] < APPROACH_BUMPS
                 ):
                     self.approached[i] += 1
+                    if APPROACH_CLEARS_TURN:  # the bearing changes as it walks
+                        self.turned[i] = 0
                     return FORWARD
                 return self._hold(i)
             action = TURN_LEFT if bearing > 0 else TURN_RIGHT
