@@ -517,7 +517,9 @@ def test_ppo_names_the_answerer_it_needs(tiny, tiny_run):
         train_ppo(make_config(PPOConfig, "tiny", "ppo", answerer="vqa-nav"), tiny, tiny_run)
 
 
-def test_update_reruns_some_rows_of_a_table_and_keeps_the_others(tiny, tiny_run, tmp_path):
+def test_update_reruns_some_rows_of_a_table_and_keeps_the_others(
+    tiny, tiny_run, tmp_path, monkeypatch
+):
     from eqa.evaluate.nav import eval_nav, read_table, update_rows, write_results
 
     rows = ["Random", "Forward-only", "Question-only"]
@@ -563,6 +565,14 @@ def test_update_reruns_some_rows_of_a_table_and_keeps_the_others(tiny, tiny_run,
     before = (out / "table.json").read_bytes()
     r = runner.invoke(app, [*base, "--row", "Random", "--out", str(out), "--update"])
     assert r.exit_code == 2 and "Forward-only did not come out" in r.output
+    assert (out / "table.json").read_bytes() == before
+    # A flag the table was not made with is refused before anything runs.
+    import eqa.evaluate.nav as nav_module
+
+    monkeypatch.setattr(nav_module, "eval_nav", lambda *a, **k: pytest.fail("it ran"))
+    r = runner.invoke(app, [*base, "--row", "Random", "--out", str(out), "--update",
+                            "--colour-answerer"])  # fmt: skip
+    assert r.exit_code == 2 and "answerers is" in r.output and "answerer flags" in r.output
     assert (out / "table.json").read_bytes() == before
     r = runner.invoke(app, [*base, "--row", "Random", "--update"])  # no table to update
     assert r.exit_code == 2 and "--out DIR holding its table.json" in r.output

@@ -139,9 +139,11 @@ def nav(
     from contextlib import nullcontext
 
     from eqa.evaluate.nav import (
+        check_same_run,
         eval_nav,
         partner_rows,
         read_table,
+        table_answerers,
         update_rows,
         write_results,
     )
@@ -159,6 +161,11 @@ def nav(
             if update:
                 table = read_table(out / "table.json")
             run_rows = [*row, *partner_rows(row, table)] if table is not None else row
+            if table is not None:  # a forgotten flag is refused now, not after the run
+                answerers = table_answerers(
+                    "Question-only" in run_rows, nav_answerer, colour_answerer, relation_answerer
+                )
+                check_same_run(table, {"split": split, "answerers": answerers})
             result = eval_nav(
                 data, ckpt, split, max_questions, run_rows or None, workers,
                 progress=progress_bar, nav_answerer=nav_answerer, resume_dir=out,

@@ -513,17 +513,9 @@ def eval_nav(
         questions=len(qids),
         split=split,
         checkpoints=str(ckpt_dir),
-        answerers={
-            "ShortestPath+VQA": "vqa.pt",
-            **({QUESTION_ONLY: BLIND} if QUESTION_ONLY in run_rows else {}),
-            "others": NAV_ANSWERER if nav_answerer else "vqa.pt",
-            **({"colour": f"object colours ({PERCEPTION_CKPT})"} if colour_answerer else {}),
-            **(
-                {"preposition": f"neighbours beside vqa ({PERCEPTION_CKPT})"}
-                if relation_answerer
-                else {}
-            ),
-        },  # fmt: skip
+        answerers=table_answerers(
+            QUESTION_ONLY in run_rows, nav_answerer, colour_answerer, relation_answerer
+        ),
         notes=notes,
         seconds=round(seconds, 1),
         throughput={
@@ -608,6 +600,47 @@ def markdown_table(result: dict[str, Any], with_paper: bool = True) -> str:
     return "\n".join(lines)
 
 
+def table_answerers(
+    question_only: bool,
+    nav_answerer: bool = False,
+    colour_answerer: bool = False,
+    relation_answerer: bool = False,
+) -> dict[str, str]:
+    """The ``answerers`` entry of a table with these :func:`eval_nav` options.
+
+    ``question_only``: the table has the Question-only row (answered by the blind model).
+    """
+    return {
+        "ShortestPath+VQA": "vqa.pt",
+        **({QUESTION_ONLY: BLIND} if question_only else {}),
+        "others": NAV_ANSWERER if nav_answerer else "vqa.pt",
+        **({"colour": f"object colours ({PERCEPTION_CKPT})"} if colour_answerer else {}),
+        **(
+            {"preposition": f"neighbours beside vqa ({PERCEPTION_CKPT})"}
+            if relation_answerer
+            else {}
+        ),
+    }
+
+
+def check_same_run(table: dict[str, Any], run: dict[str, Any]) -> None:
+    """Refuse a ``run`` whose split, questions or answerers differ from ``table``'s.
+
+    ``run`` holds any of :data:`SAME_RUN`'s keys: a finished run's table, or (before running,
+    so that a forgotten flag does not cost the run) its split and :func:`table_answerers`.
+
+    Raises:
+        ValueError: naming the first key that differs and the fix.
+    """
+    for key in SAME_RUN:
+        if key in run and _plain(table.get(key)) != _plain(run[key]):
+            raise ValueError(
+                f"the new rows come from another run than the table: {key} is "
+                f"{run[key]!r} there, {table.get(key)!r} in the table; run `eqa eval nav` "
+                "with the table's --data, --ckpt, --split and answerer flags"
+            )
+
+
 def read_table(path) -> dict[str, Any]:
     """A ``table.json`` that :func:`write_results` wrote.
 
@@ -660,13 +693,7 @@ def update_rows(table: dict[str, Any], new: dict[str, Any], rows: list[str]) -> 
             f"the table has no {', '.join(added)} row, and every row would be paired against it:"
             " make the whole table again (`eqa eval nav --out DIR` without --update)"
         )
-    for key in SAME_RUN:
-        if _plain(table.get(key)) != _plain(new.get(key)):
-            raise ValueError(
-                f"the new rows come from another run than the table: {key} is "
-                f"{new.get(key)!r} there, {table.get(key)!r} in the table; run `eqa eval nav` "
-                "with the table's --data, --ckpt, --split and answerer flags"
-            )
+    check_same_run(table, {key: new.get(key) for key in SAME_RUN})
     missing = [r for r in rows if r not in new["rows"]]
     if missing:
         raise ValueError(f"the new run has no row {', '.join(missing)}")
