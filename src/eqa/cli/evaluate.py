@@ -148,6 +148,7 @@ def nav(
         write_results,
     )
     from eqa.fileio import folder_lock
+    from eqa.rollout.agents import QUESTION_ONLY
 
     table = None
     if update and (out is None or not (out / "table.json").is_file() or not row):
@@ -163,7 +164,7 @@ def nav(
             run_rows = [*row, *partner_rows(row, table)] if table is not None else row
             if table is not None:  # a forgotten flag is refused now, not after the run
                 answerers = table_answerers(
-                    "Question-only" in run_rows, nav_answerer, colour_answerer, relation_answerer
+                    QUESTION_ONLY in run_rows, nav_answerer, colour_answerer, relation_answerer
                 )
                 check_same_run(table, {"split": split, "answerers": answerers})
             result = eval_nav(

@@ -705,8 +705,7 @@ def update_rows(table: dict[str, Any], new: dict[str, Any], rows: list[str]) -> 
                 f"against it: make the whole table again (`eqa eval nav --out DIR` without "
                 "--update)"
             )
-    out = json.loads(json.dumps(table, default=float))
-    fresh = json.loads(json.dumps(new, default=float))
+    out, fresh = _plain(table), _plain(new)
     order = {r: k for k, r in enumerate(ROWS)}
     for part in ("rows", "by_type"):
         merged = {**out[part], **{r: fresh[part][r] for r in rows if r in fresh[part]}}
