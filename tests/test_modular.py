@@ -502,6 +502,38 @@ def test_an_episode_that_finds_nothing_in_time_ends_at_its_best_guess(monkeypatc
     assert action(6) == TURN_LEFT
 
 
+def test_a_search_budget_stops_an_episode_with_nothing_to_go_to(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import STOP, TURN_LEFT
+
+    # Off by default (measured: it costs T-50 answers); on, an episode that has mapped nothing
+    # to go to stops once it has seen GIVE_UP_AFTER frames, and only in a room it wants when
+    # GIVE_UP_ROOM asks for one. A target it can reach keeps it going.
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    m, i0, j0 = _corridor()
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["vase"]])
+
+    def action(seen: int) -> int:
+        agent.maps[0], agent.pose[0] = m, (0.05, 0.05, N_HEADINGS // 4)
+        m.goal, m.seen = None, seen
+        return agent._decide(0)
+
+    assert modular.GIVE_UP_AFTER == 0 and action(90) == TURN_LEFT
+    monkeypatch.setattr(modular, "GIVE_UP_AFTER", 5)
+    assert action(3) == TURN_LEFT  # still within the budget
+    assert action(6) == STOP
+    monkeypatch.setattr(modular, "GIVE_UP_ROOM", 0.5)
+    monkeypatch.setattr(agent, "room_here", lambda i: 0.2)
+    assert action(6) == TURN_LEFT  # not a room it wants: searches on
+    monkeypatch.setattr(agent, "room_here", lambda i: float("nan"))
+    assert action(6) == TURN_LEFT  # no floor mapped here
+    monkeypatch.setattr(agent, "room_here", lambda i: 0.8)
+    assert action(6) == STOP
+    m.target[i0, j0 - 12 : j0 - 8] = 5.0  # a sure target: go to it
+    assert action(6) == TURN_LEFT
+
+
 def test_the_targets_core_takes_the_largest_cells():
     from eqa.rollout.modular import _core
 

@@ -121,6 +121,14 @@ ROOM_BOOST = 0.0
 # -> 0.70 / 2.07 / 4.31 m, %stop 60 / 55 / 26 -> 72 / 69 / 44 (docs/NAVIGATION.md item 5).
 FALLBACK_AFTER = 60
 FALLBACK_CONFIDENCE = 0.2
+# Measured, off: after GIVE_UP_AFTER frames, an episode with nothing it can reach to go to (no
+# target, sure or weak) stops where it stands instead of exploring on; GIVE_UP_ROOM > 0 gives up
+# only where room_here() reaches that share. Val houses 0-26, colour answerer and vqa-nav: 60
+# frames stop 73 / 70 / 52 -> 91 / 89 / 92% but answer 47.9 -> 44.6% from T-50 (70: 45.6, 80:
+# 46.2; 60 with the room at 0.5: 46.6, %stop 82 / 77 / 62): the late walks find things
+# (docs/NAVIGATION.md item 23).
+GIVE_UP_AFTER = 0
+GIVE_UP_ROOM = 0.0
 # Measured, off: a frontier costs FAR_WEIGHT actions less per forward step (0.25 m) it lies
 # from the spawn, once the episode has seen FAR_AFTER frames (from T-50, Modular-True never
 # enters the target's room in half its val episodes). Val, all 67 houses, Modular-CNN with 0.5
@@ -784,10 +792,16 @@ class ModularAgent(Agent):
                 step = local.toward(goal)
                 if step is not None:
                     return step
+        if GIVE_UP_AFTER and m.seen > GIVE_UP_AFTER and self._room_done(i):
+            return STOP  # searched long enough: answer from here
         frontier = ~blocked & (free > 0) & ndimage.binary_dilation(~known) & ~tgt
         if not frontier.any():
             return STOP
         return self._explore(local, frontier)
+
+    def _room_done(self, i: int) -> bool:
+        """Whether episode ``i`` may give up where it stands (GIVE_UP_ROOM)."""
+        return not GIVE_UP_ROOM or self.room_here(i) >= GIVE_UP_ROOM
 
     @staticmethod
     def _approach(m: _Map, local: _Local) -> int | None:
