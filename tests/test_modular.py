@@ -534,6 +534,36 @@ def test_a_search_budget_stops_an_episode_with_nothing_to_go_to(monkeypatch):
     assert action(6) == TURN_LEFT
 
 
+def test_a_target_not_in_view_at_the_goal_is_dropped_as_false(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import STOP
+
+    # A sure target 0.3-0.5 m east of an agent that faces east: it is at the goal, facing it.
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    m, i0, j0 = _corridor()
+    m.target[i0, j0 + 3 : j0 + 6] = 5.0
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["vase"]])
+
+    def action(now: int, seen: int = 10) -> int:
+        agent.maps[0], agent.pose[0] = m, (0.05, 0.05, 0)
+        m.goal, m.seen, m.now = None, seen, now
+        return agent._decide(0)
+
+    assert action(0) == STOP  # off by default: it stops on what it mapped
+    monkeypatch.setattr(modular, "VERIFY_PIXELS", 12)
+    assert action(20) == STOP and m.vetoes == 0  # the frame shows it: a true detection
+    assert action(0, seen=90) == STOP and m.vetoes == 0  # too late to look elsewhere
+    assert action(0) != STOP and m.vetoes == 1  # not in view: false, explore on
+    assert m.veto[i0, j0 + 3 : j0 + 6].all() and not m.veto[i0, j0 - 10]
+    assert action(20) != STOP  # its cells stay dropped, whatever the frames show later
+    m.target[i0, j0 - 6 : j0 - 3] = 5.0  # another target, once one was found false: kept
+    monkeypatch.setattr(modular, "VERIFY_TIMES", 1)
+    agent.pose[0] = (0.05, 0.05, N_HEADINGS // 2)
+    m.goal, m.seen, m.now = None, 10, 0
+    assert agent._decide(0) == STOP  # no checks left
+
+
 def test_the_targets_core_takes_the_largest_cells():
     from eqa.rollout.modular import _core
 

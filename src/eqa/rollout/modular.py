@@ -129,6 +129,18 @@ FALLBACK_CONFIDENCE = 0.2
 # (docs/NAVIGATION.md item 23).
 GIVE_UP_AFTER = 0
 GIVE_UP_ROOM = 0.0
+# Measured, off: with VERIFY_PIXELS, an episode at its goal and facing the target's mapped
+# centre stops only if its last frame shows at least VERIFY_PIXELS sure target pixels; else it
+# takes the target for a false detection, drops those cells (grown by VERIFY_GROW) from its map
+# for the rest of the episode and explores on: at most VERIFY_TIMES times, and only within its
+# first VERIFY_BEFORE frames (the fallback's weak guess is never checked). Val houses 0-26,
+# colour answerer and vqa-nav, 12 pixels: 71.8 / 64.9 / 47.9 -> 71.1 / 64.9 / 47.9%, %stop
+# unchanged (4 pixels the same): the network's false detections persist when it faces them
+# (docs/NAVIGATION.md item 24).
+VERIFY_PIXELS = 0
+VERIFY_TIMES = 1
+VERIFY_BEFORE = 80
+VERIFY_GROW = 2
 # Measured, off: a frontier costs FAR_WEIGHT actions less per forward step (0.25 m) it lies
 # from the spawn, once the episode has seen FAR_AFTER frames (from T-50, Modular-True never
 # enters the target's room in half its val episodes). Val, all 67 houses, Modular-CNN with 0.5
@@ -365,6 +377,8 @@ class _Map:
     room_n: np.ndarray | None = None  # ... over this many floor pixels
     others: np.ndarray | None = None  # pixels of other objects mapped per cell (RELATE_FACE)
     weak: np.ndarray | None = None  # weak target pixels mapped per cell (FALLBACK_AFTER)
+    veto: np.ndarray | None = None  # cells whose target was found false (VERIFY_PIXELS)
+    vetoes: int = 0  # targets found false
     seen: int = 0  # frames observed
     heading: int = 0  # at the spawn
     goal: tuple[int, int] | None = None  # the frontier cell being explored toward
@@ -541,8 +555,9 @@ class ModularAgent(Agent):
             m.seen += 1
             unsure = weak[k] if FALLBACK_AFTER and weak is not None else None
             self._integrate(m, depth[k], mask[k], floor[k], right, up, x, y, hd, unsure)
-            if BEST_VIEW:
+            if BEST_VIEW or VERIFY_PIXELS:
                 m.now = int(mask[k].sum())
+            if BEST_VIEW:
                 if m.now >= self.perception.min_pixels and (m.best is None or m.now > m.best[0]):
                     m.best = (m.now, float(x), float(y), int(hd))
             if APPROACH_DEPTH:
@@ -760,8 +775,11 @@ class ModularAgent(Agent):
         local = _local_at(m, x, y, hd)
         win, ai, aj, blocked, known = local.win, local.ai, local.aj, local.blocked, local.known
         free, target = m.free[win], m.target[win]
+        if m.veto is not None:
+            target = np.where(m.veto[win], 0.0, target)
+        sure = target.sum() >= self.perception.min_pixels
         late = FALLBACK_AFTER and m.seen > FALLBACK_AFTER
-        if late and m.weak is not None and target.sum() < self.perception.min_pixels:
+        if late and m.weak is not None and not sure:
             target = m.weak[win]  # nothing sure found in time: the best guess
         if ROOM_BOOST and m.weak is not None and m.room is not None and m.room_n is not None:
             boost = _room_at_least(m.room[win], m.room_n[win], ROOM_BOOST)
@@ -787,8 +805,11 @@ class ModularAgent(Agent):
                 if RELATE_FACE and self.relations[i] and m.others is not None:
                     ci, cj = _between(ci, cj, tgt, m.others[win])
                 cx, cy = local.centre(ci, cj)
-                return self._face(math.atan2(cy - y, cx - x), hd)
-            if goal.any():
+                step = self._face(math.atan2(cy - y, cx - x), hd)
+                if not (step == STOP and sure and self._false_target(m, win, tgt)):
+                    return step
+                tgt = np.zeros_like(tgt)  # found false: explore on
+            elif goal.any():
                 step = local.toward(goal)
                 if step is not None:
                     return step
@@ -798,6 +819,24 @@ class ModularAgent(Agent):
         if not frontier.any():
             return STOP
         return self._explore(local, frontier)
+
+    def _false_target(self, m: _Map, win, tgt: np.ndarray) -> bool:
+        """Whether the target ``tgt`` (cells of window ``win``) is taken for a false one.
+
+        With VERIFY_PIXELS: the frame facing it shows too little of the category, early enough
+        in the episode and not too often; its cells (grown by VERIFY_GROW) are then vetoed.
+        """
+        if not VERIFY_PIXELS or m.vetoes >= VERIFY_TIMES or m.seen > VERIFY_BEFORE:
+            return False
+        if m.now >= VERIFY_PIXELS:
+            return False  # it is in view: a true detection
+        if m.veto is None:
+            m.veto = np.zeros_like(m.free, dtype=bool)
+        grown = ndimage.binary_dilation(tgt, iterations=VERIFY_GROW) if VERIFY_GROW else tgt
+        m.veto[win] |= grown
+        m.vetoes += 1
+        m.goal = None
+        return True
 
     def _room_done(self, i: int) -> bool:
         """Whether episode ``i`` may give up where it stands (GIVE_UP_ROOM)."""
