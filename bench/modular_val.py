@@ -8,22 +8,25 @@ Usage (from the repository root, after `make demo` or `make test` made .venv):
     .venv/bin/python bench/modular_val.py --row Modular-CNN --houses 8:13 --seg B/perception.pt
     .venv/bin/python bench/modular_val.py --row Modular-CNN --houses 3:8 --thresholds thr.json
 
-Each ``--set`` patches constants of eqa.rollout.modular for one run; each ``--confidence`` is a
-run of Modular-CNN at that target probability (for the categories without a threshold of their
-own); ``--seg`` makes Modular-CNN take its segmentation from another perception network and its
-depth from ``--ckpt``'s; ``--depth-from`` and ``--floor-from`` swap in the render's depth
-(everywhere, at its target pixels or elsewhere, under or from 2 m) and floor mask (what their
-errors cost); ``--depth-error K`` gives it the render's depth plus K times the network's error
-(what a network K times as wrong would cost); ``--thresholds`` gives Modular-CNN per-category
-target thresholds (a JSON file of category names, from ``bench/perception_detect.py
---calibrate``); ``--nav-vqa`` (a ``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same
-episodes once more, answered by that answerer; ``--colour-answerer`` answers colour questions as
-``eqa eval nav --colour-answerer`` does (with ``--nav-vqa`` for the rest, in one report);
-``--spawns`` picks the spawns (T10,T30,T50). Prints accuracy, d_T, %stop, %vis, %r_T and
-%r_e per spawn for the houses ``A:B`` of the sorted val split, answered by the shipped VQA, then
-the accuracy per question type. One process, one core (two runs side by side do not slow each
-other): about 90 s per run of 5 houses for Modular-True, about 3 minutes for Modular-CNN (houses
-0:27, 305 questions: 11 minutes on this workplace's machine).
+Each ``--set`` patches constants of eqa.rollout.modular for one run; each ``--confidence`` is a run
+of Modular-CNN at that target probability (for the categories without a threshold of their own);
+``--seg`` makes Modular-CNN take its segmentation from another perception network and its depth
+from ``--ckpt``'s; ``--depth-from`` and ``--floor-from`` swap in the render's depth (everywhere, at
+its target pixels or elsewhere, under or from 2 m) and floor mask (what their errors cost);
+``--depth-error K`` gives it the render's depth plus K times the network's error (what a network K
+times as wrong would cost); ``--thresholds`` gives Modular-CNN per-category target thresholds (a
+JSON file of category names, from ``bench/perception_detect.py --calibrate``); ``--nav-vqa`` (a
+``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same episodes once more, answered by that
+answerer; ``--colour-answerer`` answers colour questions as ``eqa eval nav --colour-answerer`` does
+(with ``--nav-vqa`` for the rest, in one report); ``--spawns`` picks the spawns (T10,T30,T50);
+``--save`` keeps every episode's metrics of a single run (one ``--set``) as JSON, and ``--against``
+such a file (the same houses) adds each run's paired difference to it, question by question, with a
+95% bootstrap interval; ``--compare A.json B.json`` prints B's paired difference to A and exits,
+running nothing. Prints accuracy, d_T, %stop, %vis, %r_T and %r_e per spawn for the houses ``A:B``
+of the sorted val split, answered by the shipped VQA, then the accuracy per question type. One
+process, one core (two runs side by side do not slow each other): about 90 s per run of 5 houses
+for Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 11 minutes on this
+workplace's machine).
 """
 
 from __future__ import annotations
@@ -35,7 +38,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from eqa.evaluate.nav import aggregate
+from eqa.evaluate.nav import aggregate, episode_metrics, paired_difference
+from eqa.fileio import atomic_write_text
 from eqa.house.catalog import SEMANTIC_ID
 from eqa.models.checkpoint import load_answerer, load_perception
 from eqa.models.cnn import Encoder
@@ -162,7 +166,17 @@ def main() -> None:
         help="answer colours as eqa eval nav --colour-answerer (with --nav-vqa, in the worker)",
     )
     ap.add_argument("--spawns", default="T10,T30,T50")
+    ap.add_argument("--save", help="write this run's metrics per episode to this JSON")
+    ap.add_argument("--against", help="a --save of the same houses: paired differences to it")
+    ap.add_argument("--compare", nargs=2, metavar=("A", "B"), help="two --save files: B - A")
     args = ap.parse_args()
+    if args.compare:
+        a, b = (json.loads(Path(f).read_text()) for f in args.compare)
+        print(paired_line(b, a))
+        return
+    if args.save and len(args.set) + len(args.confidence) > 1:
+        raise SystemExit("--save keeps one run: give one --set (or none), no --confidence")
+    earlier = json.loads(Path(args.against).read_text()) if args.against else None
     w = worker(args)
     ds = w.dataset
     dim = Encoder.feature_dim(w.size)
@@ -201,6 +215,14 @@ def main() -> None:
             eps += w.run_house(job)[0]
         label = f"{kind} {json.dumps(v)} ({time.perf_counter() - t0:.0f} s)"
         report(label, aggregate(eps, types), args.row)
+        if nav is None and (args.save or earlier is not None):
+            per: dict[str, dict] = {}
+            for e in eps:
+                per.setdefault(e.spawn, {})[e.question] = episode_metrics(e)
+            if args.save:
+                atomic_write_text(args.save, json.dumps(per))
+            if earlier is not None:
+                print(f"  against {args.against}: {paired_line(per, earlier)}", flush=True)
         if nav is not None:
             stacks = stack_episodes(eps)
             with torch.no_grad():
@@ -209,6 +231,24 @@ def main() -> None:
                 e.scores = sc
             report(f"  answered by {args.nav_vqa}", aggregate(eps, types), args.row)
         patch(before)
+
+
+def paired_line(mine: dict, theirs: dict) -> str:
+    """Per spawn, ``mine`` - ``theirs`` (``{spawn: {question: metrics}}``): accuracy in
+    points and d_T in metres, with 95% bootstrap intervals, and the change in %stop."""
+    out = []
+    for sp in mine:
+        d = paired_difference(mine[sp], theirs[sp])
+        lo, hi = (100 * x for x in d["ci95"]["accuracy"])
+        dlo, dhi = d["ci95"]["d_T"]
+        stop = 100 * np.mean([m["stop"] for m in mine[sp].values()]) - 100 * np.mean(
+            [m["stop"] for m in theirs[sp].values()]
+        )
+        out.append(
+            f"{sp}: acc {100 * d['accuracy']:+.1f} ({lo:+.1f} to {hi:+.1f}) d_T {d['d_T']:+.2f}"
+            f" ({dlo:+.2f} to {dhi:+.2f}) stop {stop:+.0f}"
+        )
+    return "  ".join(out)
 
 
 def report(label: str, table: dict, row: str) -> None:

@@ -564,6 +564,42 @@ def test_a_target_not_in_view_at_the_goal_is_dropped_as_false(monkeypatch):
     assert agent._decide(0) == STOP  # no checks left
 
 
+def test_at_the_goal_a_sweep_looks_for_a_target_not_in_view(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import STOP, TURN_LEFT, TURN_RIGHT
+
+    # At the goal, facing the target mapped 0.3-0.5 m east, with nothing of it in the frame.
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    monkeypatch.setattr(modular, "GOAL_SWEEP", True)
+    m, i0, j0 = _corridor()
+    m.target[i0, j0 + 3 : j0 + 6] = 5.0
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["vase"]])
+
+    def action(hd: int, view=None, seen: int = 10) -> int:
+        agent.maps[0], agent.pose[0] = m, (0.05, 0.05, hd)
+        m.goal, m.seen, m.view = None, seen, view
+        return agent._decide(0)
+
+    turn = 2 * math.pi / N_HEADINGS
+    assert action(0, seen=70) == STOP and m.sweep == -1  # 31 actions left: no whole turn
+    assert action(0, view=(0.4, 0.0)) == STOP  # in view, straight ahead
+    assert action(0) == TURN_LEFT and m.sweep == 1  # not in view: look around
+    assert action(1) == TURN_LEFT and m.sweep == 2
+    assert action(2, view=(1.0, 2.4 * turn)) == STOP  # it shows up within half a turn
+    m.sweep = -1
+    assert action(0) == TURN_LEFT
+    assert action(1, view=(1.0, 0.0)) == TURN_RIGHT  # seen a turn to the right
+    assert action(0, view=(1.0, turn)) == STOP  # turning back left would swing: hold
+    m.sweep, m.turned = -1, 0
+    for k in range(N_HEADINGS):
+        assert action(k % N_HEADINGS) == TURN_LEFT
+    assert action(0) == STOP and m.sweep == N_HEADINGS  # a whole turn and nothing
+    monkeypatch.setattr(modular, "GOAL_SWEEP", False)
+    m.sweep = -1
+    assert action(0) == STOP  # off: it stops facing the mapped centre
+
+
 def test_the_targets_core_takes_the_largest_cells():
     from eqa.rollout.modular import _core
 

@@ -141,6 +141,14 @@ VERIFY_PIXELS = 0
 VERIFY_TIMES = 1
 VERIFY_BEFORE = 80
 VERIFY_GROW = 2
+# Measured, off: with GOAL_SWEEP, an episode at its goal, facing the target's mapped centre with
+# fewer than TARGET_PIXELS of it in the frame, turns left until its frame shows them, centres
+# them (a turn that would undo the last one holds the view instead) and stops; after a whole
+# turn with nothing it stops facing the mapped centre again. It sweeps only where the actions
+# left allow a whole turn; else it stops as before. Val houses 0-26, colour answerer and
+# vqa-nav, paired: -1.0 (-3.0 to +1.3) points from T-10, not one answer changed from T-30 or
+# T-50 (docs/NAVIGATION.md item 25).
+GOAL_SWEEP = False
 # Measured, off: a frontier costs FAR_WEIGHT actions less per forward step (0.25 m) it lies
 # from the spawn, once the episode has seen FAR_AFTER frames (from T-50, Modular-True never
 # enters the target's room in half its val episodes). Val, all 67 houses, Modular-CNN with 0.5
@@ -379,6 +387,8 @@ class _Map:
     weak: np.ndarray | None = None  # weak target pixels mapped per cell (FALLBACK_AFTER)
     veto: np.ndarray | None = None  # cells whose target was found false (VERIFY_PIXELS)
     vetoes: int = 0  # targets found false
+    sweep: int = -1  # turns of the sweep at the goal (GOAL_SWEEP; -1: none begun)
+    turned: int = 0  # the sweep's last centring turn (0: none yet)
     seen: int = 0  # frames observed
     heading: int = 0  # at the spawn
     goal: tuple[int, int] | None = None  # the frontier cell being explored toward
@@ -560,7 +570,7 @@ class ModularAgent(Agent):
             if BEST_VIEW:
                 if m.now >= self.perception.min_pixels and (m.best is None or m.now > m.best[0]):
                     m.best = (m.now, float(x), float(y), int(hd))
-            if APPROACH_DEPTH:
+            if APPROACH_DEPTH or GOAL_SWEEP:
                 m.view = self._sighting(depth[k], mask[k], right, hd)
             if RELATE_FACE and self.relations[i]:
                 self._others(m, self.categories[i], depth[k], labels[k], right, x, y, hd)
@@ -806,6 +816,10 @@ class ModularAgent(Agent):
                     ci, cj = _between(ci, cj, tgt, m.others[win])
                 cx, cy = local.centre(ci, cj)
                 step = self._face(math.atan2(cy - y, cx - x), hd)
+                if GOAL_SWEEP and sure:
+                    look = self._sweep(m, hd, step)
+                    if look is not None:
+                        return look
                 if not (step == STOP and sure and self._false_target(m, win, tgt)):
                     return step
                 tgt = np.zeros_like(tgt)  # found false: explore on
@@ -819,6 +833,29 @@ class ModularAgent(Agent):
         if not frontier.any():
             return STOP
         return self._explore(local, frontier)
+
+    def _sweep(self, m: _Map, hd: int, step: int) -> int | None:
+        """At the goal (GOAL_SWEEP): the turn that looks for the object there.
+
+        STOP once it is centred or a whole turn found nothing; None where the agent acts as
+        before (``step``, the turn or stop that faces the mapped centre).
+        """
+        if m.sweep < 0:
+            if step != STOP or m.view is not None:
+                return None  # not yet facing the mapped centre, or the object is in view
+            if AGENT.max_actions - m.seen + 1 <= N_HEADINGS:
+                return None  # no time for a whole turn: stop here
+            m.sweep = 0
+        if m.view is not None:  # in view: centre it, then stop
+            turn = self._face(m.view[1], hd)
+            if turn == STOP or m.turned not in (0, turn):
+                return STOP
+            m.turned = turn
+            return turn
+        if m.turned or m.sweep >= N_HEADINGS:
+            return STOP  # lost it while centring, or a whole turn and nothing
+        m.sweep += 1
+        return TURN_LEFT
 
     def _false_target(self, m: _Map, win, tgt: np.ndarray) -> bool:
         """Whether the target ``tgt`` (cells of window ``win``) is taken for a false one.
