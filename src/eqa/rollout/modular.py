@@ -134,8 +134,8 @@ GIVE_UP_ROOM = 0.0
 # takes the target for a false detection, drops those cells (grown by VERIFY_GROW) from its map
 # for the rest of the episode and explores on: at most VERIFY_TIMES times, and only within its
 # first VERIFY_BEFORE frames (the fallback's weak guess is never checked). Val houses 0-26,
-# colour answerer and vqa-nav, 12 pixels: 71.8 / 64.9 / 47.9 -> 71.1 / 64.9 / 47.9%, %stop
-# unchanged (4 pixels the same): the network's false detections persist when it faces them
+# colour answerer and vqa-nav, 12 pixels, paired: -0.3 (-1.6 to +1.0) / 0.0 / 0.0 points, %stop
+# unchanged (4 pixels the same), though it drops a third of the targets it checks
 # (docs/NAVIGATION.md item 24).
 VERIFY_PIXELS = 0
 VERIFY_TIMES = 1
