@@ -19,14 +19,14 @@ JSON file of category names, from ``bench/perception_detect.py --calibrate``); `
 ``vqa-nav.pt`` from ``eqa train vqa-nav``) prints the same episodes once more, answered by that
 answerer; ``--colour-answerer`` answers colour questions as ``eqa eval nav --colour-answerer`` does
 (with ``--nav-vqa`` for the rest, in one report); ``--spawns`` picks the spawns (T10,T30,T50);
-``--save`` keeps every episode's metrics of a single run (one ``--set``) as JSON, and ``--against``
-such a file (the same houses) adds each run's paired difference to it, question by question, with a
-95% bootstrap interval; ``--compare A.json B.json`` prints B's paired difference to A and exits,
-running nothing. Prints accuracy, d_T, %stop, %vis, %r_T and %r_e per spawn for the houses ``A:B``
-of the sorted val split, answered by the shipped VQA, then the accuracy per question type. One
-process, one core (two runs side by side do not slow each other): about 90 s per run of 5 houses
-for Modular-True, about 3 minutes for Modular-CNN (houses 0:27, 305 questions: 11 minutes on this
-workplace's machine).
+``--save`` keeps every episode's metrics of a single run (one ``--set``; answered by ``--nav-vqa``
+where it is given without ``--colour-answerer``) as JSON, and ``--against`` such a file (the same
+houses) adds each run's paired difference to it, question by question, with a 95% bootstrap
+interval; ``--compare A.json B.json`` prints B's paired difference to A and exits, running nothing.
+Prints accuracy, d_T, %stop, %vis, %r_T and %r_e per spawn for the houses ``A:B`` of the sorted val
+split, answered by the shipped VQA, then the accuracy per question type. One process, one core (two
+runs side by side do not slow each other): about 90 s per run of 5 houses for Modular-True, about 3
+minutes for Modular-CNN (houses 0:27, 305 questions: 11 minutes on this workplace's machine).
 """
 
 from __future__ import annotations
@@ -215,14 +215,6 @@ def main() -> None:
             eps += w.run_house(job)[0]
         label = f"{kind} {json.dumps(v)} ({time.perf_counter() - t0:.0f} s)"
         report(label, aggregate(eps, types), args.row)
-        if nav is None and (args.save or earlier is not None):
-            per: dict[str, dict] = {}
-            for e in eps:
-                per.setdefault(e.spawn, {})[e.question] = episode_metrics(e)
-            if args.save:
-                atomic_write_text(args.save, json.dumps(per))
-            if earlier is not None:
-                print(f"  against {args.against}: {paired_line(per, earlier)}", flush=True)
         if nav is not None:
             stacks = stack_episodes(eps)
             with torch.no_grad():
@@ -230,6 +222,14 @@ def main() -> None:
             for e, sc in zip(eps, scores, strict=True):
                 e.scores = sc
             report(f"  answered by {args.nav_vqa}", aggregate(eps, types), args.row)
+        if args.save or earlier is not None:  # the last answers: --nav-vqa's where given
+            per: dict[str, dict] = {}
+            for e in eps:
+                per.setdefault(e.spawn, {})[e.question] = episode_metrics(e)
+            if args.save:
+                atomic_write_text(args.save, json.dumps(per))
+            if earlier is not None:
+                print(f"  against {args.against}: {paired_line(per, earlier)}", flush=True)
         patch(before)
 
 

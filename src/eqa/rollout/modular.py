@@ -400,6 +400,11 @@ class _Map:
     returning: bool = False  # on the way back to the best view
     box: list = field(default_factory=lambda: [MAP_CELLS, -1, MAP_CELLS, -1])  # i0 i1 j0 j1 seen
 
+    @property
+    def actions_left(self) -> int:
+        """Actions the episode has left, the one being chosen included (a frame per action)."""
+        return AGENT.max_actions - self.seen + 1
+
     def cell(self, x, y):
         """Map indices (i, j) of world positions (arrays or floats)."""
         i = np.floor((np.asarray(y) - self.origin[1]) / CELL).astype(np.int64) + MAP_CELLS // 2
@@ -737,7 +742,7 @@ class ModularAgent(Agent):
             return step
         if not m.returning and m.now >= BEST_VIEW * m.best[0]:
             return step  # this view is about as good as the best one
-        left = AGENT.max_actions - m.seen + 1  # actions left, this one included
+        left = m.actions_left
         must = m.returning or step == STOP
         if must or left <= RETURN_CHECK:
             back = self._back(i, left, must)
@@ -843,7 +848,7 @@ class ModularAgent(Agent):
         if m.sweep < 0:
             if step != STOP or m.view is not None:
                 return None  # not yet facing the mapped centre, or the object is in view
-            if AGENT.max_actions - m.seen + 1 <= N_HEADINGS:
+            if m.actions_left <= N_HEADINGS:
                 return None  # no time for a whole turn: stop here
             m.sweep = 0
         if m.view is not None:  # in view: centre it, then stop
