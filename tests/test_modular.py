@@ -774,6 +774,59 @@ def _room_with_three_doors() -> _Map:
     return m
 
 
+def test_a_room_seen_only_from_afar_is_searched_with_the_look_range(monkeypatch):
+    from eqa.rollout import modular
+    from eqa.sim.agent import STOP, TURN_LEFT, TURN_RIGHT
+
+    # A closed corridor, every cell of it mapped: nothing is left to explore, so the agent
+    # stops. With LOOK_RANGE its cells count as searched only where it has seen them from that
+    # near; the west end, seen only from afar, is where it goes on to look. LOOK_ROOM asks
+    # that the floor there look like a room the question wants.
+    monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    m, i0, j0 = _corridor()
+    for dj in (-15, 16):
+        m.add(m.occupied, np.arange(i0 - 4, i0 + 5), np.full(9, j0 + dj), 3.0)
+    agent = ModularAgent(TruePerception())
+    agent.start(np.zeros((1, 4), dtype=np.int64), categories=[SEMANTIC_ID["vase"]],
+                wanted=np.array([[0.0, 1.0]]))  # fmt: skip
+    assert _first_action(agent, m) == STOP  # nothing unknown
+    monkeypatch.setattr(modular, "LOOK_RANGE", 2.0)
+    m.looked = np.zeros_like(m.free, dtype=bool)
+    m.looked[:, j0 - 8 :] = True  # the east end and the middle were seen from near
+    assert _first_action(agent, m) == TURN_LEFT  # to the west end
+    m.looked[:, j0 - 8 :] = False
+    m.looked[:, : j0 + 8] = True
+    assert _first_action(agent, m) == TURN_RIGHT  # now the east end
+    monkeypatch.setattr(modular, "LOOK_AFTER", 1)
+    assert _first_action(agent, m) == STOP  # not before LOOK_AFTER frames
+    monkeypatch.setattr(modular, "LOOK_AFTER", 0)
+    monkeypatch.setattr(modular, "LOOK_ROOM", 0.5)
+    assert _first_action(agent, m) == STOP  # no floor mapped as a wanted room
+    m.room, m.room_n = np.zeros_like(m.free), np.zeros_like(m.free)
+    m.room_n[i0, j0 + 9 : j0 + 16] = 1.0
+    m.room[i0, j0 + 9 : j0 + 16] = 0.3  # a room it hardly wants
+    assert _first_action(agent, m) == STOP
+    m.room[i0, j0 + 9 : j0 + 16] = 0.9
+    assert _first_action(agent, m) == TURN_RIGHT
+    monkeypatch.setattr(modular, "LOOK_RANGE", 0.0)
+    assert _first_action(agent, m) == STOP  # off
+
+
+def test_the_look_range_marks_what_the_camera_saw_near(monkeypatch):
+    from eqa.rollout import modular
+
+    monkeypatch.setattr(modular, "LOOK_RANGE", 2.0)
+    h, w = 8, 5  # the middle column looks straight ahead (east)
+    right, up = modular._rays(h, w)
+    depth = np.full((h, w), 3.5)
+    floor = np.zeros((h, w), bool)
+    m = _Map(origin=(0.0, 0.0), heading=0)
+    ModularAgent._integrate(m, depth, floor.copy(), floor, right, up, 0.05, 0.05, 0)
+    i0, j0 = (int(v) for v in m.cell(0.05, 0.05))
+    assert m.looked is not None and m.free[i0, j0 + 30] > 0  # free to about 3.4 m ...
+    assert m.looked[i0, j0 + 15] and not m.looked[i0, j0 + 25]  # ... looked at to 2 m
+
+
 def test_a_long_search_ignores_the_near_frontiers_and_keeps_its_heading(monkeypatch):
     from eqa.rollout import modular
     from eqa.sim.agent import FORWARD, TURN_LEFT

@@ -219,6 +219,15 @@ FLOOR_CONTACT = False
 # Modular-CNN, 0.15: d_T 0.70 / 2.07 / 4.31 -> 0.65 / 1.99 / 4.38 m, accuracy within noise; 0.3
 # no better (docs/NAVIGATION.md item 5).
 EDGE_JUMP = 0.0
+# With LOOK_RANGE (m), mapped free space counts as searched only where the camera has seen it
+# from within that distance: the detector finds a small object from 1-2 m, rarely from the
+# map's 4 m, so a room seen whole from its door was not searched. Free cells never seen from
+# that near are frontiers too, where the floor mapped within ROOM_RADIUS of them scores at
+# least LOOK_ROOM of the best room the question allows (0: anywhere; LOOK_RANGE 0: off), and
+# only once the episode has seen more than LOOK_AFTER frames.
+LOOK_RANGE = 0.0
+LOOK_ROOM = 0.0
+LOOK_AFTER = 0
 
 
 def question_relation(program: list[dict]) -> str | None:
@@ -386,6 +395,7 @@ class _Map:
     others: np.ndarray | None = None  # pixels of other objects mapped per cell (RELATE_FACE)
     weak: np.ndarray | None = None  # weak target pixels mapped per cell (FALLBACK_AFTER)
     veto: np.ndarray | None = None  # cells whose target was found false (VERIFY_PIXELS)
+    looked: np.ndarray | None = None  # cells seen from within LOOK_RANGE
     vetoes: int = 0  # targets found false
     sweep: int = -1  # turns of the sweep at the goal (GOAL_SWEEP; -1: none begun)
     turned: int = 0  # the sweep's last centring turn (0: none yet)
@@ -658,6 +668,13 @@ class ModularAgent(Agent):
         fy = (y + steps[None, :] * dys[:, None])[ok]
         i, j = m.cell(fx, fy)
         m.add(m.free, i, j)
+        if LOOK_RANGE:
+            if m.looked is None:
+                m.looked = np.zeros((MAP_CELLS, MAP_CELLS), bool)
+            close = np.broadcast_to(steps[None, :] < LOOK_RANGE, ok.shape)[ok]
+            ci, cj = i[close], j[close]
+            inside = m.inside(ci, cj)
+            m.looked[ci[inside], cj[inside]] = True
         # Obstacles: where each column's ray ends (a laser scan at body height); a pixel-wise
         # obstacle map smears a noisy depth's errors into a band that closes every frontier.
         wall = np.isfinite(hit) & (hit < MAX_RANGE)
@@ -672,6 +689,10 @@ class ModularAgent(Agent):
             m.add(m.weak, *m.landing(x, y, c, s, z[unsure], right[unsure]))
         ai, aj = m.cell(np.array([x]), np.array([y]))
         m.add(m.free, ai, aj, 5.0)
+        if m.looked is not None and m.inside(ai, aj).all():
+            r = int(round(FRONTIER_MIN / CELL))  # where it stands was searched
+            a, b = int(ai[0]), int(aj[0])
+            m.looked[max(0, a - r) : a + r + 1, max(0, b - r) : b + r + 1] = True
 
     def _sighting(self, depth, mask, right, hd) -> tuple[float, float] | None:
         """Median horizontal distance (m) and mean bearing of a frame's target pixels, if any."""
@@ -835,6 +856,8 @@ class ModularAgent(Agent):
         if GIVE_UP_AFTER and m.seen > GIVE_UP_AFTER and self._room_done(i):
             return STOP  # searched long enough: answer from here
         frontier = ~blocked & (free > 0) & ndimage.binary_dilation(~known) & ~tgt
+        if LOOK_RANGE and m.looked is not None and m.seen > LOOK_AFTER:
+            frontier |= ~blocked & (free > 0) & ~m.looked[win] & ~tgt & self._room_ok(m, win, i)
         if not frontier.any():
             return STOP
         return self._explore(local, frontier)
@@ -879,6 +902,18 @@ class ModularAgent(Agent):
         m.vetoes += 1
         m.goal = None
         return True
+
+    def _room_ok(self, m: _Map, win, i: int) -> np.ndarray | bool:
+        """Window cells whose nearby floor looks enough like a wanted room (LOOK_ROOM)."""
+        if not LOOK_ROOM:
+            return True
+        best = float(np.max(self.wanted[i])) if self.wanted is not None else 0.0
+        if m.room is None or m.room_n is None or best <= 0:
+            return False
+        size = 2 * int(round(ROOM_RADIUS / CELL)) + 1
+        score = ndimage.uniform_filter(m.room[win], size=size, mode="constant")
+        n = ndimage.uniform_filter(m.room_n[win], size=size, mode="constant")
+        return score >= LOOK_ROOM * best * np.maximum(n, 1e-9)
 
     def _room_done(self, i: int) -> bool:
         """Whether episode ``i`` may give up where it stands (GIVE_UP_ROOM)."""
