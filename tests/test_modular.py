@@ -783,6 +783,8 @@ def test_a_room_seen_only_from_afar_is_searched_with_the_look_range(monkeypatch)
     # near; the west end, seen only from afar, is where it goes on to look. LOOK_ROOM asks
     # that the floor there look like a room the question wants.
     monkeypatch.setattr(modular, "HEADING_PRIOR", 0.0)
+    monkeypatch.setattr(modular, "LOOK_RANGE", 0.0)
+    monkeypatch.setattr(modular, "LOOK_AFTER", 0)
     m, i0, j0 = _corridor()
     for dj in (-15, 16):
         m.add(m.occupied, np.arange(i0 - 4, i0 + 5), np.full(9, j0 + dj), 3.0)

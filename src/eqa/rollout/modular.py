@@ -224,10 +224,14 @@ EDGE_JUMP = 0.0
 # map's 4 m, so a room seen whole from its door was not searched. Free cells never seen from
 # that near are frontiers too, where the floor mapped within ROOM_RADIUS of them scores at
 # least LOOK_ROOM of the best room the question allows (0: anywhere; LOOK_RANGE 0: off), and
-# only once the episode has seen more than LOOK_AFTER frames.
-LOOK_RANGE = 0.0
+# only once the episode has seen more than LOOK_AFTER frames. Val, Modular-CNN, colour answerer
+# and vqa-nav, paired over all 67 houses (749 questions), 2.0 m after 40 frames: -0.3 (-1.6 to
+# +1.1) / -0.7 (-2.7 to +1.1) / +3.2 (+0.7 to +5.9) points; on the held-out houses 27-66 alone
+# T-50 +1.6 (-1.8 to +5.2). From the first frame, or only in a wanted room, it cost T-30
+# (docs/NAVIGATION.md item 26).
+LOOK_RANGE = 2.0
 LOOK_ROOM = 0.0
-LOOK_AFTER = 0
+LOOK_AFTER = 40
 
 
 def question_relation(program: list[dict]) -> str | None:
