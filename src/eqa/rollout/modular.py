@@ -859,9 +859,10 @@ class ModularAgent(Agent):
                     return step
         if GIVE_UP_AFTER and m.seen > GIVE_UP_AFTER and self._room_done(i):
             return STOP  # searched long enough: answer from here
-        frontier = ~blocked & (free > 0) & ndimage.binary_dilation(~known) & ~tgt
+        unexplored = ndimage.binary_dilation(~known)
         if LOOK_RANGE and m.looked is not None and m.seen > LOOK_AFTER:
-            frontier |= ~blocked & (free > 0) & ~m.looked[win] & ~tgt & self._room_ok(m, win, i)
+            unexplored |= ~m.looked[win] & self._room_ok(m, win, i)  # seen only from afar
+        frontier = ~blocked & (free > 0) & ~tgt & unexplored
         if not frontier.any():
             return STOP
         return self._explore(local, frontier)
