@@ -332,6 +332,29 @@ def test_the_table_resumes_from_the_houses_it_finished(tiny, tiny_run, tmp_path,
     rolled.clear()
     assert eval_nav(tiny, run, "test", rows=rows, workers=1, resume_dir=out)["houses_resumed"] == 0
     assert len(rolled) == houses
+    # Nor is one left by other code (a navigator's knob edited between the stop and the resume).
+    with pytest.raises(KeyboardInterrupt):
+        eval_nav(tiny, run, "test", rows=rows, workers=1, progress=stop_after_one,
+                 resume_dir=out)  # fmt: skip
+    monkeypatch.setattr("eqa.evaluate.nav.code_digest", lambda: "edited")
+    assert eval_nav(tiny, run, "test", rows=rows, workers=1, resume_dir=out)["houses_resumed"] == 0
+
+
+def test_the_code_digest_follows_the_python_sources(tmp_path):
+    from eqa.fileio import code_digest, source_digest
+
+    (tmp_path / "pkg" / "sub").mkdir(parents=True)
+    (tmp_path / "pkg" / "a.py").write_text("STEP = 0.25\n")
+    (tmp_path / "pkg" / "sub" / "b.py").write_text("x = 1\n")
+    first = source_digest(tmp_path / "pkg")
+    (tmp_path / "pkg" / "notes.md").write_text("not code")
+    assert source_digest(tmp_path / "pkg") == first
+    (tmp_path / "pkg" / "a.py").write_text("STEP = 0.5\n")
+    assert source_digest(tmp_path / "pkg") != first
+    (tmp_path / "pkg" / "a.py").write_text("STEP = 0.25\n")
+    (tmp_path / "pkg" / "sub" / "b.py").rename(tmp_path / "pkg" / "c.py")  # a file moved
+    assert source_digest(tmp_path / "pkg") != first
+    assert len(code_digest()) == 64 and code_digest() == code_digest()
 
 
 def test_training_rollouts_without_diagnostics_are_the_same_episodes(tiny, tiny_run):

@@ -159,6 +159,30 @@ def file_digest(path: str | os.PathLike) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def source_digest(root: str | os.PathLike) -> str:
+    """SHA-256 of every ``*.py`` file under ``root``: their paths (relative) and their bytes."""
+    import hashlib
+
+    root = Path(root)
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+@functools.cache
+def code_digest() -> str:
+    """:func:`source_digest` of the eqa package itself, once per process.
+
+    Stored episodes depend on the code that ran them (a navigator's knobs are module constants),
+    so a store of episodes keys on this too: an edit anywhere in the package, even one that
+    changes no episode, starts such a store afresh instead of mixing two versions' results.
+    """
+    import eqa
+
+    return source_digest(Path(eqa.__file__).parent)
+
+
 class JobStore:
     """Finished jobs' results, one file each, so that long work resumes where it stopped.
 
