@@ -336,7 +336,7 @@ def test_the_table_resumes_from_the_houses_it_finished(tiny, tiny_run, tmp_path,
     with pytest.raises(KeyboardInterrupt):
         eval_nav(tiny, run, "test", rows=rows, workers=1, progress=stop_after_one,
                  resume_dir=out)  # fmt: skip
-    monkeypatch.setattr("eqa.evaluate.nav.code_digest", lambda: "edited")
+    monkeypatch.setattr("eqa.fileio.code_digest", lambda: "edited")
     assert eval_nav(tiny, run, "test", rows=rows, workers=1, resume_dir=out)["houses_resumed"] == 0
 
 

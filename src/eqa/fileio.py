@@ -174,9 +174,9 @@ def source_digest(root: str | os.PathLike) -> str:
 def code_digest() -> str:
     """:func:`source_digest` of the eqa package itself, once per process.
 
-    Stored episodes depend on the code that ran them (a navigator's knobs are module constants),
-    so a store of episodes keys on this too: an edit anywhere in the package, even one that
-    changes no episode, starts such a store afresh instead of mixing two versions' results.
+    Stored results depend on the code that made them (a navigator's knobs are module
+    constants), so every :class:`JobStore` keys on this: an edit anywhere in the package, even
+    one that changes no result, starts a store afresh instead of mixing two versions' results.
     """
     import eqa
 
@@ -187,12 +187,13 @@ class JobStore:
     """Finished jobs' results, one file each, so that long work resumes where it stopped.
 
     ``spec`` names everything the results depend on (the inputs' digests, the config; plain
-    JSON values); its hash with the package's version makes the folder's ``key.json``, and a
-    folder holding another key's results is emptied when opened. Each result is stored with a
-    ``tag`` (the job's own description, such as its house and questions) and read back only for
-    the same tag; a file that does not unpickle (another version's classes) counts as not
-    stored. Files are written under a temporary name and renamed, so a kill mid-write leaves no
-    half result. The results are pickles: read only folders this program wrote.
+    JSON values); its hash with the package's version and source (:func:`code_digest`) makes the
+    folder's ``key.json``, and a folder holding another key's results is emptied when opened.
+    Each result is stored with a ``tag`` (the job's own description, such as its house and
+    questions) and read back only for the same tag; a file that does not unpickle (another
+    version's classes) counts as not stored. Files are written under a temporary name and
+    renamed, so a kill mid-write leaves no half result. The results are pickles: read only
+    folders this program wrote.
     """
 
     def __init__(self, folder: str | os.PathLike, spec: dict):
@@ -203,7 +204,7 @@ class JobStore:
 
         from eqa import __version__
 
-        text = json.dumps({"spec": spec, "eqa": __version__}, sort_keys=True)
+        text = json.dumps({"spec": spec, "eqa": __version__, "code": code_digest()}, sort_keys=True)
         key = hashlib.sha256(text.encode()).hexdigest()[:16]
         self.folder = Path(folder)
         key_file = self.folder / "key.json"

@@ -51,7 +51,7 @@ import numpy as np
 
 from eqa.data.demos import Demonstration, read_demonstrations
 from eqa.data.format import load_dataset, target_margin
-from eqa.fileio import JobStore, atomic_write_text, code_digest, file_digest
+from eqa.fileio import JobStore, atomic_write_text, file_digest
 from eqa.metrics import bootstrap_ci
 from eqa.models.checkpoint import (
     SHIPPED,
@@ -545,10 +545,10 @@ def _table_store(
     """The :class:`~eqa.fileio.JobStore` of a table's finished houses in ``resume_dir``.
 
     Its key: the dataset (whose fingerprint pins every house file), the split, the bytes of
-    every checkpoint by its role (so that a run folder reached by another path still resumes),
-    the package's source (:func:`~eqa.fileio.code_digest`: a navigator's knobs are constants
-    in its module, so a table interrupted, edited and resumed runs every house again) and,
-    with the colour or relation answerer, its recipe (``colour_key``, ``relation_key``).
+    every checkpoint by its role (so that a run folder reached by another path still resumes)
+    and, with the colour or relation answerer, its recipe (``colour_key``, ``relation_key``);
+    the store adds the package's source (a table interrupted, edited and resumed runs every
+    house again).
     """
     roles = {"cnn": worker["cnn_ckpt"], "vqa": worker["vqa_ckpt"]}
     roles |= {f"row {r}": f for r, f in worker["navigators"].items()}
@@ -559,7 +559,6 @@ def _table_store(
         "dataset": dataset["fingerprint"],
         "split": split,
         "checkpoints": {role: file_digest(f) for role, f in roles.items() if f is not None},
-        "code": code_digest(),
     }
     if colour_key is not None:  # colours read off the object, by this reader
         spec["colour_answer"] = colour_key

@@ -28,7 +28,7 @@ import torch.nn.functional as F
 
 from eqa.data.cache import question_features
 from eqa.data.format import DatasetRecord, load_dataset, question_table
-from eqa.fileio import JobStore, code_digest, file_digest, locked
+from eqa.fileio import JobStore, file_digest, locked
 from eqa.metrics import answer_metrics, ranks
 from eqa.models.checkpoint import load_answerer, save_checkpoint
 from eqa.models.vqa import predict_answers
@@ -81,15 +81,13 @@ def rollout_jobs(dataset: DatasetRecord, split: str, n: int, rows: list[str], rn
 def rollout_key(dataset: DatasetRecord, encoder: str, cfg: VQANavConfig, files: list) -> dict:
     """What the rollouts depend on (the :class:`~eqa.fileio.JobStore`'s spec).
 
-    The dataset, the CNN, the navigators' checkpoint files, the package's source
-    (:func:`~eqa.fileio.code_digest`) and the config's questions, navigators and seed (not
-    its training fields).
+    The dataset, the CNN, the navigators' checkpoint files, and the config's questions,
+    navigators and seed (not its training fields); the store adds the package's source.
     """
     return {
         "dataset": dataset["fingerprint"],
         "encoder": encoder,
         "checkpoints": [file_digest(f) for f in files],
-        "code": code_digest(),
         "questions": cfg.questions,
         "val_questions": cfg.val_questions,
         "navigators": list(cfg.navigators),
