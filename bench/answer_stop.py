@@ -20,10 +20,11 @@ the perception network masks them in the prefix's answer frames, or where those 
 every 2nd pose of the prefix's way back from its end, and ``--nav-vqa`` for the rest (and where
 the colour reader has too few pixels). Its confidence is the colour reader's top probability
 where it answers; ``--read-confidence`` gives those answers thresholds of their own, crossed
-with ``--confidence`` (or never) for the VQA's. Each rule's line gives the accuracy's paired
-difference to the navigator's own stops (points, 95% bootstrap interval); ``--load`` of
-several pickles pools them (houses 0:27 and 27:67 together are the whole val split). One
-process, one core.
+with ``--confidence`` (or never) for the VQA's. ``--stable S`` adds rules that also ask the
+answer to be that of each of the S prefixes before (an answer that has stopped changing).
+Each rule's line gives the accuracy's paired difference to the navigator's own stops (points,
+95% bootstrap interval); ``--load`` of several pickles pools them (houses 0:27 and 27:67
+together are the whole val split). One process, one core.
 """
 
 from __future__ import annotations
@@ -129,28 +130,35 @@ def record(args) -> list[dict]:
 
 
 def outcomes(
-    episodes: list[dict], answerer: str, confidence: float, after: int, read_confidence=None
+    episodes: list[dict],
+    answerer: str,
+    confidence: float,
+    after: int,
+    read_confidence=None,
+    stable: int = 0,
 ) -> dict:
     """Per spawn, per episode: (right, d_T, stopped, actions) under a rule (confidence > 1: none).
 
     ``read_confidence``: the threshold for prefixes that the colour reader answers (the
     ``colour`` answerer), ``confidence`` then only for the others; None: ``confidence`` for all.
+    ``stable``: the answer must also be the same as that of each of the ``stable`` prefixes
+    before.
     """
     res = defaultdict(list)
     for e in episodes:
         p = e["probs"][answerer].astype(np.float32)
         end, stopped = e["own"], e["stopped"]
-        top = p.max(1)
+        top, named = p.max(1), p.argmax(1)
         thr = np.full(len(top), confidence)
         if read_confidence is not None:
             thr[e["read"]] = read_confidence
         # Stopping at prefix t takes t actions (t - 1 moves, then the stop): at most the budget.
-        for t in range(max(1, after), min(e["own"], AGENT.max_actions) + 1):
-            if top[t - 1] >= thr[t - 1]:
+        for t in range(max(1, after, stable + 1), min(e["own"], AGENT.max_actions) + 1):
+            if top[t - 1] >= thr[t - 1] and (named[t - 1 - stable : t] == named[t - 1]).all():
                 if t < e["own"] or not stopped:
                     end, stopped = t, True
                 break
-        right = float(np.argmax(p[end - 1]) == e["answer"])
+        right = float(named[end - 1] == e["answer"])
         res[e["spawn"]].append((right, float(e["dist"][end - 1]), float(stopped), end))
     return {sp: np.array(v) for sp, v in sorted(res.items())}
 
@@ -182,6 +190,13 @@ def main() -> None:
     )
     ap.add_argument("--confidence", type=float, nargs="+", default=[0.7, 0.8, 0.9])
     ap.add_argument("--after", type=int, nargs="+", default=[0, 20, 40])
+    ap.add_argument(
+        "--stable",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="rules also asking the answer to be that of the last S prefixes too",
+    )
     ap.add_argument("--colour-answerer", action="store_true", help="record the colour answerer")
     ap.add_argument(
         "--read-confidence",
@@ -207,8 +222,10 @@ def main() -> None:
         report(f"{ans}: the navigator's own stop", own)
         for after in args.after:
             for c in args.confidence:
-                cells = outcomes(episodes, ans, c, after)
-                report(f"{ans}: p >= {c} from action {after}", cells, own)
+                for k in args.stable:
+                    cells = outcomes(episodes, ans, c, after, stable=k)
+                    same = f", same {k}" if k else ""
+                    report(f"{ans}: p >= {c}{same} from action {after}", cells, own)
             if ans == "colour" and args.read_confidence:
                 for r in args.read_confidence:
                     for c in [*args.confidence, 2.0]:

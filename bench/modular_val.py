@@ -46,6 +46,7 @@ from eqa.models.cnn import Encoder
 from eqa.models.perception import FlipAverage
 from eqa.models.vqa import predict_answers
 from eqa.rollout import modular
+from eqa.rollout.answer_stop import ANSWER_STOP_ROWS
 from eqa.rollout.episodes import HouseJob
 from eqa.train.vqa_nav import stack_episodes
 from modular_common import parser, patch, val_houses, worker
@@ -124,7 +125,7 @@ class _Hybrid:
 
 
 def main() -> None:
-    ap = parser(__doc__, "3:8")
+    ap = parser(__doc__, "3:8", rows=(*modular.MODULAR_ROWS, *ANSWER_STOP_ROWS))
     ap.add_argument("--set", action="append", default=[], help="JSON of constants to patch")
     ap.add_argument("--confidence", type=float, nargs="*", default=[])
     ap.add_argument("--seg", help="a perception.pt whose segmentation Modular-CNN uses")

@@ -146,8 +146,9 @@ NAV_MODELS = ("reactive", "lstm", "reactive-q", "lstm-q", "pacman")
 ANSWER_MODELS = ("vqa", "blind")
 PPO_ANSWERERS = ("vqa", "vqa-nav")  # eqa.train.ppo.ANSWERERS
 NAV_ROWS = ("Reactive", "LSTM", "Reactive+Q", "LSTM+Q", "PACMAN+Q", "PACMAN-RL+Q", "LSTM+Q-DAgger",
-            "LSTM+Q-PPO", "LSTM+Q-PPO+Look", "Modular-CNN", "Modular-True", "Forward-only",
-            "Random", "Question-only", "ShortestPath+VQA", "HumanNav")  # fmt: skip
+            "LSTM+Q-PPO", "LSTM+Q-PPO+Look", "Modular-CNN", "Modular-True",
+            "Modular-CNN+AnswerStop", "Forward-only", "Random", "Question-only",
+            "ShortestPath+VQA", "HumanNav")  # fmt: skip
 
 
 def _preset_names(config: str) -> tuple[str, ...]:

@@ -63,7 +63,9 @@ from eqa.models.checkpoint import (
 from eqa.models.cnn import Encoder
 from eqa.parallel import default_workers, imap
 from eqa.progress import silent
+from eqa.rollout import answer_stop
 from eqa.rollout.agents import QUESTION_ONLY
+from eqa.rollout.answer_stop import ANSWER_STOP_ROWS
 from eqa.rollout.colour import cache_key as colour_cache_key
 from eqa.rollout.colour import object_colours
 from eqa.rollout.episodes import VISIBLE_SHARE, Episode, HouseJob, RolloutWorker
@@ -86,7 +88,8 @@ LEARNED = {
     "LSTM+Q-PPO+Look": "nav_lstm-q-ppo.pt",
 }
 BASELINES = ("Forward-only", "Random", QUESTION_ONLY, "ShortestPath+VQA")
-ROWS = (*LEARNED, *MODULAR_ROWS, *BASELINES, "HumanNav")
+# The answer-stop rows run only when asked for (--row): docs/NAVIGATION.md item 27.
+ROWS = (*LEARNED, *MODULAR_ROWS, *ANSWER_STOP_ROWS, *BASELINES, "HumanNav")
 METRICS = ("d_0", "d_T", "d_delta", "d_min", "d_goal_center", "r_T", "r_e", "stop",
            "visible", "mean_rank", "accuracy")  # fmt: skip
 CI_METRICS = ("d_T", "d_delta", "visible", "mean_rank", "accuracy")
@@ -327,11 +330,12 @@ def eval_nav(
             f"({', '.join(LEARNED[r] for r in missing)}); train them with `eqa train nav` / "
             "`eqa train rl`, or leave those rows out"
         )
-    if "Modular-CNN" in wanted or colour_answerer or relation_answerer:
+    own_camera = [r for r in wanted if answer_stop.answer_stop_base(r) == "Modular-CNN"]
+    if own_camera or colour_answerer or relation_answerer:
         if not perception.exists():
             what, leave = (
-                ("the Modular-CNN row's perception network", "leave that row out")
-                if "Modular-CNN" in wanted
+                (f"the {own_camera[0]} row's perception network", "leave that row out")
+                if own_camera
                 else ("the colour answerer masks the object with it", "leave out --colour-answerer")
                 if colour_answerer
                 else (
@@ -415,6 +419,13 @@ def eval_nav(
         notes.append(
             f"answers: {NAV_ANSWERER} (the VQA fine-tuned on navigators' frames) for every row "
             "but ShortestPath+VQA, which answers with the paper's vqa.pt"
+        )
+    for row in (r for r in ANSWER_STOP_ROWS if r in run_rows):
+        notes.append(
+            f"{row}: {answer_stop.answer_stop_base(row)} that also stops, from its "
+            f"{answer_stop.AFTER}th pose on, where the answer it would give there has a "
+            f"probability of at least {answer_stop.CONFIDENCE} and is that of the "
+            f"{answer_stop.STABLE} poses before (eqa.rollout.answer_stop)"
         )
     if colour_answerer:
         notes.append(

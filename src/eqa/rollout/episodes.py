@@ -44,6 +44,7 @@ from eqa.params import AGENT
 from eqa.questions.vocab import encode_question, question_tokens
 from eqa.rollout import modular
 from eqa.rollout.agents import QUESTION_ONLY, Agent, RandomAgent, ReplayAgent, row_agent
+from eqa.rollout.answer_stop import ANSWER_STOP_SUFFIX, answer_stop_base, settled, watching
 from eqa.rollout.colour import COLOUR_TYPES, WAY_STRIDE, ColourReader, histogram, object_colours
 from eqa.rollout.colour import MIN_PIXELS as COLOUR_MIN_PIXELS
 from eqa.rollout.look import SEARCH_SUFFIX, LookAgent, base_row
@@ -131,6 +132,7 @@ class _Running:
     done: bool = False
     frames: list = field(default_factory=list)  # features seen (RL)
     warm_actions: list = field(default_factory=list)  # the warm-up's actions (RL)
+    said: dict = field(default_factory=dict)  # an answer-stop row's answer per prefix
 
 
 def question_region(
@@ -335,7 +337,11 @@ class RolloutWorker:
         agents = self._start_agents(job, runs)
         by_row = {row: [e for e in runs if e.row == row] for row in job.rows}
         self._warm_up(agents, by_row, feats, job.record)
-        self._act(agents, runs, feats, collider, job, self.renderer)
+        stops = None
+        if any(r.endswith(ANSWER_STOP_SUFFIX) for r in job.rows):
+            hists: dict = {}  # this house's colour histograms by (pose, category)
+            stops = lambda sub: self._answer_stops(sub, feats, hists)  # noqa: E731
+        self._act(agents, runs, feats, collider, job, self.renderer, stops)
         episodes = self._answer(runs, agents, feats, house, grid, job.record, job.diagnostics)
         steps = sum(len(e.actions) for e in runs)
         return episodes, {"rendered": feats.rendered, "steps": steps, "skipped": skipped}
@@ -372,10 +378,11 @@ class RolloutWorker:
         for row in job.rows:
             members = [e for e in runs if e.row == row]
             search = row.endswith(SEARCH_SUFFIX)  # its modular navigator has the room lure too
-            colours, prior = self.rooms() if row in MODULAR_ROWS or search else (None, None)
+            nav = answer_stop_base(row)  # an answer-stop row runs that row's navigator
+            colours, prior = self.rooms() if nav in MODULAR_ROWS or search else (None, None)
             ag = (
-                ModularAgent(self.perception(row), affinity=self.affinity(), colours=colours)
-                if row in MODULAR_ROWS
+                ModularAgent(self.perception(nav), affinity=self.affinity(), colours=colours)
+                if nav in MODULAR_ROWS
                 else row_agent(self._driver(row), self.models, job.seed, job.sample)
             )
             if base_row(row) != row:  # a look (or search) row wraps its navigator
@@ -465,8 +472,12 @@ class RolloutWorker:
                         e.warm_actions.append(a)
 
     @staticmethod
-    def _act(agents: dict[str, Agent], runs: list[_Running], feats, collider, job, renderer):
-        """Lockstep: every still-running episode takes one action per iteration."""
+    def _act(agents: dict[str, Agent], runs: list[_Running], feats, collider, job, renderer, stops):
+        """Lockstep: every still-running episode takes one action per iteration.
+
+        ``stops``: for the answer-stop rows, their episodes -> which of them stop now
+        (:meth:`_answer_stops`), or None.
+        """
         for _ in range(job.max_actions):
             active = [e for e in runs if not e.done]
             if not active:
@@ -482,6 +493,8 @@ class RolloutWorker:
                     views = _views(renderer, sub, semantic=ag.perception.needs_semantic)
                     ag.observe(slots, views, [e.poses[-1] for e in sub])
                 acts = ag.step(slots, f)
+                if stops is not None and row.endswith(ANSWER_STOP_SUFFIX):
+                    acts = np.where(stops(sub), STOP, acts)
                 for k, (e, a) in enumerate(zip(sub, acts, strict=True)):
                     a = int(a)
                     if job.record and f is not None and reads[k]:
@@ -562,6 +575,60 @@ class RolloutWorker:
             if h.sum() < COLOUR_MIN_PIXELS:
                 way = runs[k].poses[::-1][::WAY_STRIDE]
                 h = np.sum([masked(way[i : i + 50], cat) for i in range(0, len(way), 50)], 0)
+            if h.sum() >= COLOUR_MIN_PIXELS:
+                scores[k] = self._colour_reader.answer_scores(h, answers, scores.shape[1])
+
+    def _answer_stops(self, runs: list[_Running], feats, hists: dict) -> np.ndarray:
+        """Which of an answer-stop row's episodes stop now (:mod:`eqa.rollout.answer_stop`).
+
+        Each is answered as it would be had it stopped here: the row's answerer over the last 5
+        frames, colour questions read off the object's pixels with the colour answerer (in
+        those frames, else on the way a stop now would leave; ``hists`` keeps each pose's
+        masked pixels). The answer is kept per prefix for the rule's history.
+        """
+        out = np.zeros(len(runs), dtype=bool)
+        now = [k for k, e in enumerate(runs) if watching(len(e.poses))]
+        if not now:
+            return out
+        sub = [runs[k] for k in now]
+        last = [answer_poses(e.q, e.start, e.poses) for e in sub]
+        f = feats([p for fr in last for p in fr]).reshape(len(sub), N_FRAMES, -1)
+        qv = self.dataset["vocab"]["questions"]
+        tokens = torch.from_numpy(question_tokens([e.q["question"] for e in sub], qv))
+        answerer = self.nav_vqa if self.nav_vqa is not None else self.vqa
+        with torch.no_grad():
+            scores = answerer(tokens, f)[0].numpy()
+        if self.colour_answer:
+            ways = [[*e.poses, e.poses[-1]][::-1][::WAY_STRIDE] for e in sub]
+            self._read_colours_cached(sub, last, ways, scores, hists)
+        probs = torch.from_numpy(scores).softmax(-1).numpy()
+        for k, e, p in zip(now, sub, probs, strict=True):
+            t = len(e.poses)
+            e.said[t] = int(p.argmax())
+            out[k] = settled(e.said, t, float(p.max()))
+        return out
+
+    def _read_colours_cached(self, runs, last, ways, scores, hists: dict) -> None:
+        """:meth:`_read_colours` for given ways, each pose's masked pixels kept in ``hists``."""
+        if self._colour_reader is None:
+            self._colour_reader = object_colours(self.data_dir, self.dataset, self.size)
+        net = self.perception("Modular-CNN")
+        answers = self.dataset["vocab"]["answers"]
+        for k, e in enumerate(runs):
+            name = question_category(e.q["program"])
+            if e.q["type"] not in COLOUR_TYPES or name not in SEMANTIC_ID:
+                continue
+            cat = SEMANTIC_ID[name]
+            need = {pose_key(p): p for p in (*last[k], *ways[k]) if (pose_key(p), cat) not in hists}
+            poses = list(need.values())
+            for i in range(0, len(poses), 50):
+                views = render_poses(self.renderer, poses[i : i + 50], depth=False)
+                weak = net(views, [cat] * len(views))[4]
+                for p, v, m in zip(poses[i : i + 50], views, weak, strict=True):
+                    hists[pose_key(p), cat] = histogram(v.rgb[None], m[None])
+            h = np.sum([hists[pose_key(p), cat] for p in last[k]], 0)
+            if h.sum() < COLOUR_MIN_PIXELS:
+                h = np.sum([hists[pose_key(p), cat] for p in ways[k]], 0)
             if h.sum() >= COLOUR_MIN_PIXELS:
                 scores[k] = self._colour_reader.answer_scores(h, answers, scores.shape[1])
 
