@@ -734,9 +734,11 @@ def update_rows(table: dict[str, Any], new: dict[str, Any], rows: list[str]) -> 
         }
     )
     notes = out.get("notes", [])
-    if "HumanNav" in rows:  # its note counts the demonstrations: the new run's
-        notes = [n for n in notes if not n.startswith("HumanNav: ")]
-        notes += [n for n in fresh.get("notes", []) if n.startswith("HumanNav: ")]
+    # Notes that say what a row is or counts: the new run's.
+    own = tuple(f"{r}: " for r in rows if r == "HumanNav" or r in ANSWER_STOP_ROWS)
+    if own:
+        notes = [n for n in notes if not n.startswith(own)]
+        notes += [n for n in fresh.get("notes", []) if n.startswith(own)]
     same = (
         f"{', '.join(checked)} came out as before"
         if checked
