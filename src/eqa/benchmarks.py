@@ -269,15 +269,19 @@ def bench_rl(
         log = (run / "tb_ppo" / "log.txt").read_text().splitlines()
     speeds = [float(x.split("\t")[2]) for x in log if "\tspeed/steps_per_second\t" in x]
     shares = [float(x.split("\t")[2]) for x in log if "\tspeed/rollout_share\t" in x]
-    torch.set_num_threads(1)
-    enc, ck = load_encoder(SHIPPED / "cnn.pt")
-    size = ck["config"]["size"]
-    fast = inference_encoder(enc)
-    frames = torch.randint(0, 256, (64, size, size, 3), dtype=torch.uint8)
-    encode_rgb(fast, frames[:8])
-    t = time.perf_counter()
-    encode_rgb(fast, frames)
-    cnn_ms = (time.perf_counter() - t) / len(frames) * 1000
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # one core's cost; the caller's thread count is given back
+    try:
+        enc, ck = load_encoder(SHIPPED / "cnn.pt")
+        size = ck["config"]["size"]
+        fast = inference_encoder(enc)
+        frames = torch.randint(0, 256, (64, size, size, 3), dtype=torch.uint8)
+        encode_rgb(fast, frames[:8])
+        t = time.perf_counter()
+        encode_rgb(fast, frames)
+        cnn_ms = (time.perf_counter() - t) / len(frames) * 1000
+    finally:
+        torch.set_num_threads(threads)
     from eqa.house.generate import generate_house
     from eqa.house.mesh import house_mesh
 
