@@ -538,7 +538,14 @@ class RolloutWorker:
             out.append(best)
         return out
 
-    def _read_colours(self, runs: list[_Running], last: list, scores: np.ndarray) -> None:
+    def _read_colours(
+        self,
+        runs: list[_Running],
+        last: list,
+        scores: np.ndarray,
+        ways: list | None = None,
+        hists: dict | None = None,
+    ) -> None:
         """Overwrite the scores of colour questions whose frames show the object.
 
         The object's pixels are those the perception network gives the question's category at
@@ -548,6 +555,10 @@ class RolloutWorker:
         :data:`~eqa.rollout.colour.WAY_STRIDE`-th pose of the way instead, back from the last
         (the agent's memory of its own camera); where the way holds fewer too, the VQA's answer
         stands. The episode keeps the VQA's attention over the answer frames.
+
+        ``ways``: per run, the poses read as its way (default: its own, back from the last);
+        ``hists``: a cache of each pose's masked pixels by (pose, category), filled for the
+        answer frames and the way at once (an answer-stop row reads them every step).
         """
         own = [
             k
@@ -562,6 +573,8 @@ class RolloutWorker:
         answers = self.dataset["vocab"]["answers"]
 
         def masked(poses: list, cat: int) -> np.ndarray:
+            if hists is not None:
+                return np.sum([hists[pose_key(p), cat] for p in poses], 0)
             views = render_poses(self.renderer, poses, depth=False)
             weak = net(views, [cat] * len(views))[4]
             return histogram(np.stack([v.rgb for v in views]), weak)
@@ -571,9 +584,17 @@ class RolloutWorker:
             if name not in SEMANTIC_ID:
                 continue
             cat = SEMANTIC_ID[name]
+            way = ways[k] if ways is not None else runs[k].poses[::-1][::WAY_STRIDE]
+            if hists is not None:
+                need = {pose_key(p): p for p in (*last[k], *way) if (pose_key(p), cat) not in hists}
+                poses = list(need.values())
+                for i in range(0, len(poses), 50):
+                    views = render_poses(self.renderer, poses[i : i + 50], depth=False)
+                    weak = net(views, [cat] * len(views))[4]
+                    for p, v, m in zip(poses[i : i + 50], views, weak, strict=True):
+                        hists[pose_key(p), cat] = histogram(v.rgb[None], m[None])
             h = masked(last[k], cat)
             if h.sum() < COLOUR_MIN_PIXELS:
-                way = runs[k].poses[::-1][::WAY_STRIDE]
                 h = np.sum([masked(way[i : i + 50], cat) for i in range(0, len(way), 50)], 0)
             if h.sum() >= COLOUR_MIN_PIXELS:
                 scores[k] = self._colour_reader.answer_scores(h, answers, scores.shape[1])
@@ -600,37 +621,13 @@ class RolloutWorker:
             scores = answerer(tokens, f)[0].numpy()
         if self.colour_answer:
             ways = [[*e.poses, e.poses[-1]][::-1][::WAY_STRIDE] for e in sub]
-            self._read_colours_cached(sub, last, ways, scores, hists)
+            self._read_colours(sub, last, scores, ways, hists)
         probs = torch.from_numpy(scores).softmax(-1).numpy()
         for k, e, p in zip(now, sub, probs, strict=True):
             t = len(e.poses)
             e.said[t] = int(p.argmax())
             out[k] = settled(e.said, t, float(p.max()))
         return out
-
-    def _read_colours_cached(self, runs, last, ways, scores, hists: dict) -> None:
-        """:meth:`_read_colours` for given ways, each pose's masked pixels kept in ``hists``."""
-        if self._colour_reader is None:
-            self._colour_reader = object_colours(self.data_dir, self.dataset, self.size)
-        net = self.perception("Modular-CNN")
-        answers = self.dataset["vocab"]["answers"]
-        for k, e in enumerate(runs):
-            name = question_category(e.q["program"])
-            if e.q["type"] not in COLOUR_TYPES or name not in SEMANTIC_ID:
-                continue
-            cat = SEMANTIC_ID[name]
-            need = {pose_key(p): p for p in (*last[k], *ways[k]) if (pose_key(p), cat) not in hists}
-            poses = list(need.values())
-            for i in range(0, len(poses), 50):
-                views = render_poses(self.renderer, poses[i : i + 50], depth=False)
-                weak = net(views, [cat] * len(views))[4]
-                for p, v, m in zip(poses[i : i + 50], views, weak, strict=True):
-                    hists[pose_key(p), cat] = histogram(v.rgb[None], m[None])
-            h = np.sum([hists[pose_key(p), cat] for p in last[k]], 0)
-            if h.sum() < COLOUR_MIN_PIXELS:
-                h = np.sum([hists[pose_key(p), cat] for p in ways[k]], 0)
-            if h.sum() >= COLOUR_MIN_PIXELS:
-                scores[k] = self._colour_reader.answer_scores(h, answers, scores.shape[1])
 
     def _read_relations(self, runs: list[_Running], last: list, scores: np.ndarray) -> None:
         """Weigh the scores of preposition questions by what is marked beside the object.
