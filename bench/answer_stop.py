@@ -129,6 +129,28 @@ def record(args) -> list[dict]:
     return out
 
 
+def ends(episodes: list[dict], answerer: str, fires) -> dict:
+    """Per spawn, per episode: (right, d_T, stopped, actions) where a rule stops them.
+
+    ``fires(e, t)``: whether the rule stops episode ``e`` at prefix ``t`` (1-based). The first
+    such prefix from 1 to the navigator's own end (at most the action budget) ends the episode;
+    where none does, its own end stands.
+    """
+    res = defaultdict(list)
+    for e in episodes:
+        named = e["probs"][answerer].argmax(1)
+        end, stopped = e["own"], e["stopped"]
+        # Stopping at prefix t takes t actions (t - 1 moves, then the stop): at most the budget.
+        for t in range(1, min(e["own"], AGENT.max_actions) + 1):
+            if fires(e, t):
+                if t < e["own"] or not stopped:
+                    end, stopped = t, True
+                break
+        right = float(named[end - 1] == e["answer"])
+        res[e["spawn"]].append((right, float(e["dist"][end - 1]), float(stopped), end))
+    return {sp: np.array(v) for sp, v in sorted(res.items())}
+
+
 def outcomes(
     episodes: list[dict],
     answerer: str,
@@ -137,30 +159,24 @@ def outcomes(
     read_confidence=None,
     stable: int = 0,
 ) -> dict:
-    """Per spawn, per episode: (right, d_T, stopped, actions) under a rule (confidence > 1: none).
+    """:func:`ends` under the rule "from ``after`` on, top probability >= ``confidence``".
 
-    ``read_confidence``: the threshold for prefixes that the colour reader answers (the
-    ``colour`` answerer), ``confidence`` then only for the others; None: ``confidence`` for all.
-    ``stable``: the answer must also be the same as that of each of the ``stable`` prefixes
-    before.
+    ``confidence`` > 1: never (the navigator's own stops). ``read_confidence``: the threshold
+    for prefixes that the colour reader answers (the ``colour`` answerer), ``confidence`` then
+    only for the others; None: ``confidence`` for all. ``stable``: the answer must also be the
+    same as that of each of the ``stable`` prefixes before.
     """
-    res = defaultdict(list)
-    for e in episodes:
-        p = e["probs"][answerer].astype(np.float32)
-        end, stopped = e["own"], e["stopped"]
-        top, named = p.max(1), p.argmax(1)
-        thr = np.full(len(top), confidence)
-        if read_confidence is not None:
-            thr[e["read"]] = read_confidence
-        # Stopping at prefix t takes t actions (t - 1 moves, then the stop): at most the budget.
-        for t in range(max(1, after, stable + 1), min(e["own"], AGENT.max_actions) + 1):
-            if top[t - 1] >= thr[t - 1] and (named[t - 1 - stable : t] == named[t - 1]).all():
-                if t < e["own"] or not stopped:
-                    end, stopped = t, True
-                break
-        right = float(named[end - 1] == e["answer"])
-        res[e["spawn"]].append((right, float(e["dist"][end - 1]), float(stopped), end))
-    return {sp: np.array(v) for sp, v in sorted(res.items())}
+    return ends(episodes, answerer, lambda e, t: fires(e, answerer, t, confidence, after,
+                                                        read_confidence, stable))  # fmt: skip
+
+
+def fires(e: dict, answerer: str, t: int, confidence, after, read_confidence=None, stable=0):
+    """Whether :func:`outcomes`' rule stops episode ``e`` at prefix ``t``."""
+    if t < max(1, after, stable + 1):
+        return False
+    p = e["probs"][answerer][t - 1 - stable : t].astype(np.float32)
+    thr = read_confidence if read_confidence is not None and e["read"][t - 1] else confidence
+    return bool(p[-1].max() >= thr and (p.argmax(1) == p[-1].argmax()).all())
 
 
 def report(label: str, cells: dict, own: dict | None = None) -> None:
