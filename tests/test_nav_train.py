@@ -417,6 +417,16 @@ def test_reproduce_runs_every_stage_and_resumes(tiny, tmp_path, monkeypatch):
     assert load_checkpoint(out / "run" / "vqa-nav.pt")["kind"] == "vqa-nav"
     again = json.loads((out / "stage_seconds.json").read_text())
     assert again["cnn"] == times["cnn"]  # skipped stages keep what they cost the first time
+    # --headline: the headline protocol's table beside it, from the same run folder.
+    r = runner.invoke(app, [*args, "--headline"])
+    assert r.exit_code == 0, r.output
+    head = json.loads((out / "headline" / "table.json").read_text())
+    assert set(head["rows"]) == {"Modular-CNN", "Modular-CNN+AnswerStop", "Forward-only",
+                                 "Question-only", "ShortestPath+VQA"}  # fmt: skip
+    assert head["answerers"] != table["answerers"]  # colours off the pixels, vqa-nav for the rest
+    assert (out / "headline" / "table.md").exists() and "stage ppo: done already" in r.output
+    again = json.loads((out / "stage_seconds.json").read_text())
+    assert again["headline table"] > 0 and again["cnn"] == times["cnn"]
     # A stage interrupted part-way adds what it spent, so that its cost from nothing is kept.
     import eqa.train.vqa_nav
 

@@ -12,6 +12,12 @@ stage's seconds, summed over every invocation that worked on it, so a run resume
 interruption still totals its cost from nothing; ``table.json`` repeats them with
 ``total_seconds``) and ``table.md`` / ``table.json``. The table is made on every call; one cut
 off part-way resumes from the houses it finished (``.table_episodes/``).
+
+With ``headline``, a second table follows in ``OUT/headline/``: the README's headline protocol
+(``eqa eval nav --colour-answerer --nav-answerer``, colour questions read off the object's
+pixels and vqa-nav for the rest; ShortestPath+VQA keeps the paper's VQA) for the rows of
+:data:`HEADLINE_ROWS`, the opt-in Modular-CNN+AnswerStop among them. It is its own stage
+("headline table"), made on every call and resumable from ``OUT/headline/.table_episodes``.
 """
 
 from __future__ import annotations
@@ -28,6 +34,14 @@ from eqa.progress import silent
 
 DATASET_PRESET = {"tiny": "tiny", "cpu": "eqa-v1", "paper": "eqa-v1"}
 STAGE_SECONDS = "stage_seconds.json"  # in the results folder: {stage: seconds, summed over runs}
+HEADLINE = "headline"  # OUT/headline/: the headline protocol's table (``headline=True``)
+HEADLINE_ROWS = (
+    "Modular-CNN",
+    "Modular-CNN+AnswerStop",
+    "Forward-only",
+    "Question-only",
+    "ShortestPath+VQA",
+)
 
 
 @locked("out", "eqa reproduce")
@@ -39,8 +53,12 @@ def reproduce(
     houses: int | None = None,
     progress=None,
     log=print,
+    headline: bool = False,
 ) -> dict[str, Any]:
-    """Run (or resume) the whole pipeline for a training preset; returns the table's result."""
+    """Run (or resume) the whole pipeline for a training preset; returns the table's result.
+
+    ``headline``: also the headline protocol's table, in ``OUT/headline/`` (module docstring).
+    """
     from eqa.data.build import build_dataset
     from eqa.data.config import load_config
     from eqa.evaluate.nav import TABLE_EPISODES, eval_nav, write_results
@@ -127,6 +145,15 @@ def reproduce(
     # The table is made again on every call; it adds to its time only where the last call was
     # cut off in it (its finished houses wait in OUT/.table_episodes).
     stage("table", False, table, resumes=(out / TABLE_EPISODES).exists())
+    if headline:
+        folder = out / HEADLINE
+
+        def headline_table() -> None:
+            res = eval_nav(data, run, "test", rows=list(HEADLINE_ROWS), seed=seed, progress=bar,
+                           resume_dir=folder, nav_answerer=True, colour_answerer=True)  # fmt: skip
+            write_results(res, folder)
+
+        stage("headline table", False, headline_table, resumes=(folder / TABLE_EPISODES).exists())
     result["stage_seconds"] = timings
     result["total_seconds"] = round(sum(timings.values()), 1)
     log(f"all stages: {result['total_seconds'] / 3600:.2f} hours of work ({STAGE_SECONDS})")

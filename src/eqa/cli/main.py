@@ -55,6 +55,12 @@ def reproduce(
     seed: int = typer.Option(0, "--seed", min=0),
     houses: int | None = typer.Option(None, "--houses", min=3, help="Override the house count."),
     as_json: bool = typer.Option(False, "--json", help="Print the table's JSON on stdout."),
+    headline: bool = typer.Option(
+        False,
+        "--headline",
+        help="Then the headline table too (colours read off the object, vqa-nav for the rest; "
+        "Modular-CNN, Modular-CNN+AnswerStop and the baselines) in OUT/headline/.",
+    ),
     ray: str | None = ray_option(),
 ) -> None:
     """Every stage from houses to the paper's table, resumable; writes OUT/table.md and .json."""
@@ -64,7 +70,9 @@ def reproduce(
 
     out = out or Path("results") / preset
     try:
-        result = run(preset, out, data, seed, houses, progress=progress_bar, log=log.print)
+        result = run(
+            preset, out, data, seed, houses, progress=progress_bar, log=log.print, headline=headline
+        )
     except user_errors() as e:
         raise fail(str(e)) from None
     if as_json:
@@ -72,6 +80,8 @@ def reproduce(
         return
     print_nav_table(result)
     console.print(f"table: {out}/table.md, {out}/table.json; configs: {out}/configs.json")
+    if headline:
+        console.print(f"headline table: {out}/headline/table.md, {out}/headline/table.json")
 
 
 if __name__ == "__main__":
