@@ -11,6 +11,9 @@ whether a stop the agent could make on what it knows buys the stops from T-50 th
 
 - ``later``: a second, looser rule beside it, from a later prefix A2 (the answer the same over
   S2 prefixes, its probability at least C2), for every A2 x C2 x S2 of the options;
+- ``paper``: the rule read off the paper's VQA instead (colours read as for the headline
+  answerer, the paper's VQA for the rest: what ``eqa eval nav --colour-answerer`` answers
+  with), the episode then answered by vqa-nav as before, or by that answerer itself;
 - ``learned``: a logistic regression that predicts, per prefix, whether the answer given there
   is right, from what the agent knows at that prefix (the answer's probability, margin and
   entropy, how many prefixes it has held, the prefix's index, whether the colour reader
@@ -90,6 +93,13 @@ def fit(episodes: list[dict], seed: int = 0):
     return chance
 
 
+def with_paper(e: dict) -> None:
+    """Add ``probs["paper-colour"]``: the colour reader's where it reads, the paper's VQA's else."""
+    mixed = e["probs"]["paper"].astype(np.float32)
+    mixed[e["read"]] = e["probs"][ANSWERER].astype(np.float32)[e["read"]]
+    e["probs"]["paper-colour"] = mixed
+
+
 def headline(e: dict, t: int) -> bool:
     """Modular-CNN+AnswerStop's own rule at prefix ``t``."""
     return fires(e, ANSWERER, t, rule.CONFIDENCE, rule.AFTER, stable=rule.STABLE)
@@ -122,6 +132,15 @@ def main() -> None:
                 for k, v in sets.items():
                     cells = ends(v, ANSWERER, later)
                     report(f"{k}: + p >= {c2}, same {s2}, from {a2}", cells, own[k])
+    paper = lambda e, t: fires(e, "paper-colour", t, rule.CONFIDENCE, rule.AFTER,  # noqa: E731
+                               stable=rule.STABLE)  # fmt: skip
+    for k, v in sets.items():
+        for e in v:
+            with_paper(e)
+        report(f"{k}: AnswerStop on the paper's", ends(v, ANSWERER, paper), own[k])
+        mine = ends(v, "paper-colour", lambda e, t: False)
+        report(f"{k}: paper's, own stop", mine)
+        report(f"{k}: paper's, AnswerStop on it", ends(v, "paper-colour", paper), mine)
     chance = fit(sets["fit"])
     cached = {id(e): chance(e) for v in sets.values() for e in v}
     for after in args.after:
