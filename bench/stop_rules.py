@@ -13,7 +13,9 @@ whether a stop the agent could make on what it knows buys the stops from T-50 th
   S2 prefixes, its probability at least C2), for every A2 x C2 x S2 of the options;
 - ``paper``: the rule read off the paper's VQA instead (colours read as for the headline
   answerer, the paper's VQA for the rest: what ``eqa eval nav --colour-answerer`` answers
-  with), the episode then answered by vqa-nav as before, or by that answerer itself;
+  with), the episode then answered by vqa-nav as before, or by that answerer itself; and the
+  row's rule or, beside it, the paper's answer settled over S prefixes (5, 10) where vqa-nav
+  gives the same answer there ("agree");
 - ``learned``: a logistic regression that predicts, per prefix, whether the answer given there
   is right, from what the agent knows at that prefix (the answer's probability, margin and
   entropy, how many prefixes it has held, the prefix's index, whether the colour reader
@@ -141,6 +143,17 @@ def main() -> None:
         mine = ends(v, "paper-colour", lambda e, t: False)
         report(f"{k}: paper's, own stop", mine)
         report(f"{k}: paper's, AnswerStop on it", ends(v, "paper-colour", paper), mine)
+        for st in (5, 10):
+
+            def agree(e, t, st=st):
+                if headline(e, t):
+                    return True
+                if not fires(e, "paper-colour", t, rule.CONFIDENCE, rule.AFTER, stable=st):
+                    return False
+                now = e["probs"]
+                return now[ANSWERER][t - 1].argmax() == now["paper-colour"][t - 1].argmax()
+
+            report(f"{k}: + paper's over {st}, agree", ends(v, ANSWERER, agree), own[k])
     chance = fit(sets["fit"])
     cached = {id(e): chance(e) for v in sets.values() for e in v}
     for after in args.after:
