@@ -557,8 +557,9 @@ class RolloutWorker:
         stands. The episode keeps the VQA's attention over the answer frames.
 
         ``ways``: per run, the poses read as its way (default: its own, back from the last);
-        ``hists``: a cache of each pose's masked pixels by (pose, category), filled for the
-        answer frames and the way at once (an answer-stop row reads them every step).
+        ``hists``: a cache of each pose's masked pixels by (pose, category), filled as poses are
+        read (an answer-stop row reads them every step; the way only where the answer frames
+        show too little, as without it).
         """
         own = [
             k
@@ -573,11 +574,17 @@ class RolloutWorker:
         answers = self.dataset["vocab"]["answers"]
 
         def masked(poses: list, cat: int) -> np.ndarray:
-            if hists is not None:
-                return np.sum([hists[pose_key(p), cat] for p in poses], 0)
-            views = render_poses(self.renderer, poses, depth=False)
-            weak = net(views, [cat] * len(views))[4]
-            return histogram(np.stack([v.rgb for v in views]), weak)
+            if hists is None:
+                views = render_poses(self.renderer, poses, depth=False)
+                weak = net(views, [cat] * len(views))[4]
+                return histogram(np.stack([v.rgb for v in views]), weak)
+            need = list({pose_key(p): p for p in poses if (pose_key(p), cat) not in hists}.values())
+            if need:  # only the poses not masked yet, each kept on its own
+                views = render_poses(self.renderer, need, depth=False)
+                weak = net(views, [cat] * len(views))[4]
+                for p, v, m in zip(need, views, weak, strict=True):
+                    hists[pose_key(p), cat] = histogram(v.rgb[None], m[None])
+            return np.sum([hists[pose_key(p), cat] for p in poses], 0)
 
         for k in own:
             name = question_category(runs[k].q["program"])
@@ -585,14 +592,6 @@ class RolloutWorker:
                 continue
             cat = SEMANTIC_ID[name]
             way = ways[k] if ways is not None else runs[k].poses[::-1][::WAY_STRIDE]
-            if hists is not None:
-                need = {pose_key(p): p for p in (*last[k], *way) if (pose_key(p), cat) not in hists}
-                poses = list(need.values())
-                for i in range(0, len(poses), 50):
-                    views = render_poses(self.renderer, poses[i : i + 50], depth=False)
-                    weak = net(views, [cat] * len(views))[4]
-                    for p, v, m in zip(poses[i : i + 50], views, weak, strict=True):
-                        hists[pose_key(p), cat] = histogram(v.rgb[None], m[None])
             h = masked(last[k], cat)
             if h.sum() < COLOUR_MIN_PIXELS:
                 h = np.sum([masked(way[i : i + 50], cat) for i in range(0, len(way), 50)], 0)
